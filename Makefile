@@ -1,0 +1,71 @@
+# The Bricard hand: two commands for users (`make demo`, `make test`), a few for developers.
+# Every target creates the project's own virtual environment (.venv) from nothing when needed.
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV    ?= .venv
+PY      := $(VENV)/bin/python
+# Jazzy's own Python is 3.12; use it when it really runs (a pyenv shim may exist and fail).
+PYTHON  ?= $(shell for p in python3.12 python3; do $$p -c '' >/dev/null 2>&1 && { echo $$p; break; }; done)
+STAMP   := $(VENV)/.installed
+PKGS    := src/bricard_hand_msgs_py src/bricard_hand_kinematics src/bricard_hand_driver
+OUT     ?= out
+ARDUINO_MK := /usr/share/arduino/Arduino.mk
+
+.PHONY: help setup firmware-deps firmware lint colcon test test-quick demo analysis bench clean
+
+help:
+	@echo "make demo   - run the Bricard hand demo on the simulated hand"
+	@echo "make test   - set up from nothing, build (colcon + firmware), lint and run every test"
+	@echo "make analysis OUT=dir - paper figures and Table II report"
+	@echo "make bench  - run every benchmark in bench/ and print the figures"
+
+$(STAMP): requirements.txt requirements-dev.txt $(foreach p,$(PKGS),$(p)/setup.py)
+	@test -n "$(PYTHON)" || { echo "no working python3 found"; exit 1; }
+	@echo "== creating $(VENV) with $(PYTHON) ($$($(PYTHON) --version))"
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements-dev.txt
+	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e $(p))
+	@touch $@
+
+setup: $(STAMP) firmware-deps
+
+# Debian's Arduino toolchain builds the Nano sketch; installed here so a clean machine works.
+firmware-deps:
+	@if [ ! -f $(ARDUINO_MK) ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "== installing arduino-mk and arduino-core-avr (apt)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq arduino-mk arduino-core-avr >/dev/null; \
+	  else \
+	    echo "arduino-mk is missing: run 'sudo apt-get install arduino-mk arduino-core-avr'"; exit 1; \
+	  fi; \
+	fi
+
+firmware: firmware-deps
+	$(MAKE) -C firmware/bricard_fingertips
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src test bench tools
+
+colcon: $(STAMP)
+	$(PY) tools/check_workspace.py
+
+test: setup lint colcon
+	$(PY) -m pytest test
+
+test-quick: $(STAMP)
+	$(PY) -m pytest test -x -q
+
+analysis: $(STAMP)
+	$(VENV)/bin/palm_analysis --out $(OUT)/analysis
+
+demo: setup
+	$(VENV)/bin/palm_analysis --out $(OUT)/analysis
+
+bench: $(STAMP)
+	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf build install log $(OUT) .pytest_cache

@@ -1,0 +1,172 @@
+"""``hardware_sim``: the Bricard hand's hardware on pseudo-terminals.
+
+It serves the Feetech servo bus and the Arduino sensor board on two ptys that speak the exact
+byte protocols, so a driver opens them exactly as it opens the real USB devices.  On start it
+prints exactly one JSON line, e.g.::
+
+    {"servo_port": "/tmp/bricard-sim-x/servo", "sensor_port": "/tmp/bricard-sim-x/sensor",
+     "control": "/tmp/bricard-sim-x/control.sock"}
+
+then serves until SIGINT or SIGTERM.  ``control`` is a Unix socket taking JSON-line commands
+(fault injection, placing objects); see :mod:`bricard_hand_driver.sim.core`.
+
+Importable for tests: :class:`HardwareSim` is a context manager running the same loop in a
+background thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import tempfile
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from .core import SimCore
+from .pty_link import PtyLink
+from .servo_bus_sim import SimulatedServoBus
+from .sensor_board_sim import SimulatedSensorBoard
+
+
+class HardwareSim:
+    """The simulated hand: servo bus + sensor board + world, on one event loop."""
+
+    def __init__(
+        self,
+        *,
+        servo_ids: Sequence[int] = (1, 2, 3, 4, 5, 6),
+        servo_baud: int = 1_000_000,
+        sensor: bool = True,
+        sensor_baud: int = 1_000_000,
+        sensor_rate_hz: float | None = None,
+        directory: Path | None = None,
+        seed: int = 0,
+        control_socket: bool = True,
+    ) -> None:
+        self._tmpdir = None
+        if directory is None:
+            self._tmpdir = tempfile.TemporaryDirectory(prefix="bricard-sim-")
+            directory = Path(self._tmpdir.name)
+        self.directory = Path(directory)
+        self.core = SimCore()
+        self.servo_bus = SimulatedServoBus(
+            PtyLink(self.directory / "servo", servo_baud), servo_ids=servo_ids, seed=seed
+        )
+        self.servo_bus.register_commands(self.core)
+        self.core.add_device(self.servo_bus)
+        self.sensor_board: SimulatedSensorBoard | None = None
+        if sensor:
+            kwargs: dict[str, Any] = {"seed": seed}
+            if sensor_rate_hz is not None:
+                kwargs["rate_hz"] = sensor_rate_hz
+            self.sensor_board = SimulatedSensorBoard(
+                PtyLink(self.directory / "sensor", sensor_baud), **kwargs
+            )
+            self.sensor_board.register_commands(self.core)
+            self.core.add_device(self.sensor_board)
+        if control_socket:
+            self.core.open_control_socket(self.directory / "control.sock")
+
+    @property
+    def servo_port(self) -> str:
+        return str(self.servo_bus.link.path)
+
+    @property
+    def sensor_port(self) -> str | None:
+        return None if self.sensor_board is None else str(self.sensor_board.link.path)
+
+    @property
+    def control_path(self) -> str | None:
+        return None if self.core.control_path is None else str(self.core.control_path)
+
+    def ports(self) -> dict[str, str | None]:
+        return {
+            "servo_port": self.servo_port,
+            "sensor_port": self.sensor_port,
+            "control": self.control_path,
+        }
+
+    def start(self) -> HardwareSim:
+        self.core.start()
+        return self
+
+    def stop(self) -> None:
+        self.core.stop()
+        if self._tmpdir is not None:
+            self._tmpdir.cleanup()
+            self._tmpdir = None
+
+    def call(self, fn: Any) -> Any:
+        """Run ``fn`` on the simulator thread (thread-safe access for tests)."""
+        return self.core.call(fn)
+
+    def command(self, name: str, **args: Any) -> Any:
+        """Run a control command in-process, as the control socket would."""
+        return self.core.call(lambda: self.core.command({"cmd": name, **args}))
+
+    def __enter__(self) -> HardwareSim:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hardware_sim",
+        description="Simulated Bricard hand hardware (Feetech servo bus + fingertip sensor "
+        "board) on pseudo-terminals. Prints one JSON line with the port paths, then serves "
+        "until SIGINT/SIGTERM.",
+    )
+    parser.add_argument("--servo-ids", default="1,2,3,4,5,6", help="comma-separated servo IDs")
+    parser.add_argument("--servo-baud", type=int, default=1_000_000)
+    parser.add_argument("--sensor-baud", type=int, default=1_000_000)
+    parser.add_argument("--sensor-rate", type=float, default=None, help="frames/s (default: firmware's)")
+    parser.add_argument("--no-sensor", action="store_true", help="serve the servo bus only")
+    parser.add_argument("--dir", type=Path, default=None, help="where to put the port links")
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        ids = [int(x) for x in args.servo_ids.split(",") if x.strip()]
+    except ValueError:
+        print(f"hardware_sim: --servo-ids must be integers, got {args.servo_ids!r}", file=sys.stderr)
+        return 2
+    if args.dir is not None:
+        args.dir.mkdir(parents=True, exist_ok=True)
+    sim = HardwareSim(
+        servo_ids=ids,
+        servo_baud=args.servo_baud,
+        sensor=not args.no_sensor,
+        sensor_baud=args.sensor_baud,
+        sensor_rate_hz=args.sensor_rate,
+        directory=args.dir,
+        seed=args.seed,
+    )
+    done = threading.Event()
+
+    def _on_signal(_signum: int, _frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    sim.start()
+    print(json.dumps(sim.ports()), flush=True)
+    try:
+        while not done.wait(0.2):
+            pass
+    finally:
+        sim.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

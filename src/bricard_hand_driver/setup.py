@@ -1,0 +1,26 @@
+"""Package setup for bricard_hand_driver (ament_python; also installable with pip)."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "bricard_hand_driver"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools", "numpy", "pyserial"],
+    zip_safe=True,
+    maintainer="Bricard hand maintainers",
+    maintainer_email="maintainers@bricard-hand.org",
+    description="Feetech servo bus, fingertip pressure link, grasp controller, hardware simulator.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "hardware_sim = bricard_hand_driver.sim.hardware_sim:main",
+        ],
+    },
+)

@@ -1,0 +1,22 @@
+"""Package setup for bricard_hand_msgs_py (ament_python; also installable with pip)."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "bricard_hand_msgs_py"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Bricard hand maintainers",
+    maintainer_email="maintainers@bricard-hand.org",
+    description="Public ROS 2 interface of the Bricard hand: names, QoS, units, converters.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)
