@@ -1,5 +1,7 @@
 """Package setup for bricard_hand_driver (ament_python; also installable with pip)."""
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = "bricard_hand_driver"
@@ -11,6 +13,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        # config/ links to the repository's config/: parameter files and udev rules.
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/udev", glob("config/udev/*.rules")),
     ],
     install_requires=["setuptools", "numpy", "pyserial"],
     zip_safe=True,

@@ -1,0 +1,63 @@
+"""Launch the Bricard hand (driver, kinematics, grasp controller) on a robot with full ROS 2.
+
+    ros2 launch bricard_hand_driver bricard_hand.launch.py \
+        servo_port:=/dev/bricard_servo sensor_port:=/dev/bricard_sensor [params_file:=my.yaml]
+
+``params_file`` defaults to the installed ``config/hand.yaml``.
+
+Nothing in the project's tests depends on this file (launch is not installable from PyPI);
+``make demo`` and the tests start the same executables directly.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.substitutions import FindPackageShare
+
+
+def generate_launch_description() -> LaunchDescription:
+    params = LaunchConfiguration("params_file")
+    namespace = LaunchConfiguration("namespace")
+    ports = {
+        "servo_port": LaunchConfiguration("servo_port"),
+        "sensor_port": LaunchConfiguration("sensor_port"),
+    }
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "params_file",
+                default_value=PathJoinSubstitution(
+                    [FindPackageShare("bricard_hand_driver"), "config", "hand.yaml"]
+                ),
+                description="parameter YAML for all three nodes",
+            ),
+            DeclareLaunchArgument("namespace", default_value="bricard_hand"),
+            DeclareLaunchArgument("servo_port", default_value="/dev/bricard_servo"),
+            DeclareLaunchArgument("sensor_port", default_value="/dev/bricard_sensor"),
+            Node(
+                package="bricard_hand_driver",
+                executable="driver_node",
+                name="driver",
+                namespace=namespace,
+                parameters=[params, ports],
+                output="screen",
+            ),
+            Node(
+                package="bricard_hand_kinematics",
+                executable="kinematics_node",
+                name="kinematics",
+                namespace=namespace,
+                parameters=[params],
+                output="screen",
+            ),
+            Node(
+                package="bricard_hand_driver",
+                executable="grasp_node",
+                name="grasp_controller",
+                namespace=namespace,
+                parameters=[params],
+                output="screen",
+            ),
+        ]
+    )

@@ -1,0 +1,156 @@
+"""Converters between the public standard messages and plain Python values.
+
+Incoming messages are validated here, once: every function that reads a message from outside
+raises ``ValueError`` with a message saying what was wrong and what is allowed, so nodes can
+log it and drop the message before anything reaches the servos.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .names import METRIC_LABELS, PALM_STATE_NAMES
+
+
+def joint_state(
+    names: Sequence[str],
+    positions: Sequence[float],
+    velocities: Sequence[float] | None = None,
+    efforts: Sequence[float] | None = None,
+    stamp: Time | None = None,
+) -> JointState:
+    """Build a JointState; velocities and efforts may be omitted (left empty, as REP allows)."""
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(p) for p in positions]
+    msg.velocity = [float(v) for v in velocities] if velocities is not None else []
+    msg.effort = [float(e) for e in efforts] if efforts is not None else []
+    return msg
+
+
+def targets_from_joint_state(msg: JointState, allowed: Iterable[str]) -> dict[str, float]:
+    """Read servo goal angles [rad] by name from a servo/targets message, or raise ValueError.
+
+    A valid message names each servo at most once, only servos in ``allowed``, and carries one
+    finite position per name.  Velocity and effort fields are ignored.
+    """
+    allowed = tuple(allowed)
+    names = list(msg.name)
+    positions = list(msg.position)
+    if not names:
+        raise ValueError(f"no servo names; expected some of {', '.join(allowed)}")
+    if len(names) != len(positions):
+        raise ValueError(
+            f"{len(names)} names but {len(positions)} positions; give one position per name"
+        )
+    unknown = [n for n in names if n not in allowed]
+    if unknown:
+        raise ValueError(f"unknown servo name(s) {unknown}; allowed: {', '.join(allowed)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"servo names repeated in {names}; name each servo at most once")
+    bad = {n: p for n, p in zip(names, positions, strict=True) if not math.isfinite(p)}
+    if bad:
+        raise ValueError(f"non-finite goal angle(s) {bad}; goals must be finite radians")
+    return dict(zip(names, (float(p) for p in positions), strict=True))
+
+
+def finite_float(value: object, what: str) -> float:
+    """``value`` as a finite float, or ValueError naming ``what``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{what} must be a number, got {type(value).__name__}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"{what} must be finite, got {x}")
+    return x
+
+
+def palm_state(l1: float, l2: float, l3: float, stamp: Time | None = None) -> JointState:
+    """palm/state: the palm's circumradii L1, L2 and height L3 [m] as positions."""
+    return joint_state(PALM_STATE_NAMES, (l1, l2, l3), stamp=stamp)
+
+
+def metrics_array(values: Mapping[str, float]) -> Float64MultiArray:
+    """palm/metrics: one dimension whose label lists the entries in order."""
+    missing = [k for k in METRIC_LABELS if k not in values]
+    if missing:
+        raise ValueError(f"metrics missing {missing}")
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(
+            label=",".join(METRIC_LABELS), size=len(METRIC_LABELS), stride=len(METRIC_LABELS)
+        )
+    ]
+    msg.data = [float(values[k]) for k in METRIC_LABELS]
+    return msg
+
+
+def metrics_from_array(msg: Float64MultiArray) -> dict[str, float]:
+    """Read palm/metrics back into a dict keyed by label."""
+    if not msg.layout.dim:
+        raise ValueError("palm/metrics has no layout")
+    labels = msg.layout.dim[0].label.split(",")
+    if len(labels) != len(msg.data):
+        raise ValueError(f"{len(labels)} labels for {len(msg.data)} values")
+    return dict(zip(labels, msg.data, strict=True))
+
+
+def fingertip_force(force_n: float, frame_id: str, stamp: Time | None = None) -> WrenchStamped:
+    """finger_N/force: the calibrated normal force [N] in ``wrench.force.z``."""
+    msg = WrenchStamped()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.wrench.force.z = float(force_n)
+    return msg
+
+
+def palm_markers(
+    joints: Sequence[Sequence[float]], frame_id: str, stamp: Time | None = None
+) -> MarkerArray:
+    """The linkage for RViz: the M and N triangles, the six links and the six joints.
+
+    ``joints`` holds M1, M2, M3, N1, N2, N3 (metres); M_i is linked to the two N joints
+    adjacent to it around the loop M1 N1 M2 N2 M3 N3 (indices as in the kinematics core).
+    """
+    if len(joints) != 6:
+        raise ValueError(f"expected 6 joint positions (M1..M3, N1..N3), got {len(joints)}")
+    pts = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in joints]
+    m, n = pts[:3], pts[3:]
+
+    def marker(
+        mid: int, kind: int, points: list[Point], rgba: tuple[float, ...], w: float
+    ) -> Marker:
+        mk = Marker()
+        mk.header.frame_id = frame_id
+        if stamp is not None:
+            mk.header.stamp = stamp
+        mk.ns, mk.id, mk.type, mk.action = "bricard_palm", mid, kind, Marker.ADD
+        mk.pose.orientation.w = 1.0
+        mk.scale.x = mk.scale.y = mk.scale.z = w
+        mk.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+        mk.points = points
+        return mk
+
+    def triangle(p: list[Point]) -> list[Point]:
+        return [p[0], p[1], p[1], p[2], p[2], p[0]]
+
+    links: list[Point] = []
+    for i in range(3):  # loop M1 N1 M2 N2 M3 N3: M_i joins N_i and N_{i-1}
+        links += [m[i], n[i], m[i], n[(i - 1) % 3]]
+    out = MarkerArray()
+    out.markers = [
+        marker(0, Marker.LINE_LIST, triangle(m), (0.1, 0.7, 0.2, 1.0), 0.002),
+        marker(1, Marker.LINE_LIST, triangle(n), (0.1, 0.7, 0.2, 1.0), 0.002),
+        marker(2, Marker.LINE_LIST, links, (0.2, 0.3, 0.9, 1.0), 0.006),
+        marker(3, Marker.SPHERE_LIST, pts, (0.9, 0.3, 0.1, 1.0), 0.012),
+    ]
+    return out

@@ -1,0 +1,56 @@
+"""Names of the Bricard hand's public topics, services, joints and states.
+
+This is the contract other robots' stacks rely on (DESIGN.md section 3).  Names are relative,
+so ``-r __ns:=/left_hand`` runs a second hand; the default namespace is ``/bricard_hand``.
+Units are SI (REP 103): metres, radians, newtons, seconds.
+"""
+
+from __future__ import annotations
+
+DEFAULT_NAMESPACE = "/bricard_hand"
+
+# Nodes
+DRIVER_NODE = "driver"
+KINEMATICS_NODE = "kinematics"
+GRASP_NODE = "grasp_controller"
+
+# Topics (relative to the namespace unless absolute)
+PALM_HEIGHT_CMD = "palm/height_cmd"  # std_msgs/Float64, desired L3 [m]
+PALM_MODE_CMD = "palm/mode_cmd"  # std_msgs/String: closed | half | open
+PALM_STATE = "palm/state"  # sensor_msgs/JointState: palm_l1, palm_l2, palm_l3 [m]
+PALM_METRICS = "palm/metrics"  # std_msgs/Float64MultiArray, labelled by METRIC_LABELS
+PALM_MARKERS = "palm/markers"  # visualization_msgs/MarkerArray
+SERVO_TARGETS = "servo/targets"  # sensor_msgs/JointState: goal angles [rad] by servo name
+JOINT_STATES = "joint_states"  # sensor_msgs/JointState: rad, rad/s, N m
+FINGER_FORCES = ("finger_1/force", "finger_2/force", "finger_3/force")  # WrenchStamped, force.z [N]
+GRASP_STATE = "grasp/state"  # std_msgs/String, transient local
+DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
+
+# Services
+GRASP = "grasp"  # std_srvs/Trigger
+RELEASE = "release"  # std_srvs/Trigger
+STOP = "stop"  # std_srvs/Trigger
+TORQUE_ENABLE = "torque_enable"  # std_srvs/SetBool
+
+# Joints and servos
+PALM_SERVOS = ("palm_1", "palm_2", "palm_3")
+FINGER_SERVOS = ("finger_1", "finger_2", "finger_3")
+SERVO_NAMES = PALM_SERVOS + FINGER_SERVOS
+PALM_STATE_NAMES = ("palm_l1", "palm_l2", "palm_l3")
+METRIC_LABELS = ("jacobian", "stiffness", "zeta", "sigma", "kappa")
+
+# Palm presets accepted on palm/mode_cmd
+PALM_MODES = ("closed", "half", "open")
+
+# Grasp states published on grasp/state
+GRASP_STATES = (
+    "idle",
+    "preshaping",
+    "closing",
+    "squeezing",
+    "holding",
+    "releasing",
+    "empty",
+    "lost",
+    "fault",
+)

@@ -1,0 +1,54 @@
+"""Declaring ROS parameters with descriptors and ranges, in one place for every node.
+
+Each node lists its parameters as :class:`Param` records; :func:`declare_all` declares them
+with a description, a type and (for numbers) a range, so ``ros2 param describe`` explains
+them and the parameter service rejects out-of-range values with a reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    """One declared parameter: name, default, description, optional numeric range."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.low is not None and self.high is not None:
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high))]
+            elif isinstance(self.default, float):
+                d.floating_point_range = [
+                    FloatingPointRange(from_value=float(self.low), to_value=float(self.high))
+                ]
+        return d
+
+
+def declare_all(node: Node, params: Iterable[Param]) -> dict[str, Any]:
+    """Declare every parameter and return their current values by name."""
+    values: dict[str, Any] = {}
+    for p in params:
+        node.declare_parameter(p.name, p.default, p.descriptor())
+        values[p.name] = node.get_parameter(p.name).value
+    return values
+
+
+def values_by_prefix(node: Node, prefix: str) -> dict[str, Any]:
+    """Current values of the declared parameters under ``prefix.``, keyed without it."""
+    return {k: v.value for k, v in node.get_parameters_by_prefix(prefix).items()}
