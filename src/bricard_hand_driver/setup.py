@@ -27,6 +27,8 @@ setup(
     entry_points={
         "console_scripts": [
             "hardware_sim = bricard_hand_driver.sim.hardware_sim:main",
+            "driver_node = bricard_hand_driver.driver_node:main",
+            "calibrate_fsr = bricard_hand_driver.sensor.calibrate:main",
         ],
     },
 )

@@ -21,6 +21,7 @@ setup(
     entry_points={
         "console_scripts": [
             "palm_analysis = bricard_hand_kinematics.analysis:main",
+            "kinematics_node = bricard_hand_kinematics.kinematics_node:main",
         ],
     },
 )

@@ -114,12 +114,15 @@ def fingertip_force(force_n: float, frame_id: str, stamp: Time | None = None) ->
 
 
 def palm_markers(
-    joints: Sequence[Sequence[float]], frame_id: str, stamp: Time | None = None
+    joints: Sequence[Sequence[float]],
+    links: Sequence[tuple[int, int]],
+    frame_id: str,
+    stamp: Time | None = None,
 ) -> MarkerArray:
     """The linkage for RViz: the M and N triangles, the six links and the six joints.
 
-    ``joints`` holds M1, M2, M3, N1, N2, N3 (metres); M_i is linked to the two N joints
-    adjacent to it around the loop M1 N1 M2 N2 M3 N3 (indices as in the kinematics core).
+    ``joints`` holds M1, M2, M3, N1, N2, N3 (metres); ``links`` the six links as index pairs
+    into it (``bricard_hand_kinematics.LINKS``).
     """
     if len(joints) != 6:
         raise ValueError(f"expected 6 joint positions (M1..M3, N1..N3), got {len(joints)}")
@@ -143,14 +146,12 @@ def palm_markers(
     def triangle(p: list[Point]) -> list[Point]:
         return [p[0], p[1], p[1], p[2], p[2], p[0]]
 
-    links: list[Point] = []
-    for i in range(3):  # loop M1 N1 M2 N2 M3 N3: M_i joins N_i and N_{i-1}
-        links += [m[i], n[i], m[i], n[(i - 1) % 3]]
+    link_points = [pts[i] for pair in links for i in pair]
     out = MarkerArray()
     out.markers = [
         marker(0, Marker.LINE_LIST, triangle(m), (0.1, 0.7, 0.2, 1.0), 0.002),
         marker(1, Marker.LINE_LIST, triangle(n), (0.1, 0.7, 0.2, 1.0), 0.002),
-        marker(2, Marker.LINE_LIST, links, (0.2, 0.3, 0.9, 1.0), 0.006),
+        marker(2, Marker.LINE_LIST, link_points, (0.2, 0.3, 0.9, 1.0), 0.006),
         marker(3, Marker.SPHERE_LIST, pts, (0.9, 0.3, 0.1, 1.0), 0.012),
     ]
     return out

@@ -17,10 +17,8 @@ from rclpy.node import Node
 from . import qos
 from .names import DIAGNOSTICS
 
-OK = DiagnosticStatus.OK
-WARN = DiagnosticStatus.WARN
-ERROR = DiagnosticStatus.ERROR
-STALE = DiagnosticStatus.STALE
+# diagnostic_msgs levels as ints (the generated constants are one-byte ``bytes``)
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 
 @dataclass

@@ -1,0 +1,49 @@
+# Parameters for the whole hand running against hardware_sim (the simulated hand).
+# Start nodes with:  --ros-args -r __ns:=/bricard_hand --params-file config/sim.yaml
+# The simulator's port paths change per run: pass them with -p servo_port:=... -p sensor_port:=...
+# Units SI (metres, radians, newtons, seconds).  Floats carry a decimal point so ROS types
+# them as double.
+
+/**:
+  ros__parameters:
+    # Palm geometry and cable transmission: shared by the kinematics node (commands) and the
+    # driver (measured palm state).  Same values as config/palm.yaml.
+    palm:
+      link_length: 0.12
+      spool_radius: 0.011
+      l1_at_zero: 0.0345
+      l1_min: 0.003
+      l1_max: 0.066
+      servos:
+        palm_1: {zero_offset: 0.0, direction: 1, min_angle: -3.0, max_angle: 3.0}
+        palm_2: {zero_offset: 0.0, direction: 1, min_angle: -3.0, max_angle: 3.0}
+        palm_3: {zero_offset: 0.0, direction: 1, min_angle: -3.0, max_angle: 3.0}
+
+/**/driver:
+  ros__parameters:
+    # servo_port / sensor_port: not set here on purpose.  ROS gives a node-specific file
+    # entry precedence over a command-line -p, and the simulator's paths change per run.
+    servo_baud: 1000000
+    sensor_baud: 1000000
+    cycle_rate: 200.0
+    auto_start: true
+    adapter_margin: 0.002              # a pty has no USB latency
+    servos:
+      names: [palm_1, palm_2, palm_3, finger_1, finger_2, finger_3]
+      ids: [1, 2, 3, 4, 5, 6]
+      min_angle: [-3.0, -3.0, -3.0, -0.2, -0.2, -0.2]
+      max_angle: [3.0, 3.0, 3.0, 2.6, 2.6, 2.6]
+    sensor:
+      filter_cutoff_hz: 30.0
+      finger_1: {c: 0.0125, d: 1.35}
+      finger_2: {c: 0.02, d: 1.22}
+      finger_3: {c: 0.009, d: 1.45}
+
+/**/kinematics:
+  ros__parameters:
+    presets:
+      closed: 0.110
+      half: 0.070
+      open: 0.030
+    workspace_margin: 0.002
+    marker_rate: 10.0

@@ -1,0 +1,112 @@
+"""``kinematics`` node: palm height and preset commands -> the three palm servo targets.
+
+It validates every command (finite, a number, inside the workspace less its margins), solves
+the paper's inverse kinematics for L1, maps L1 through the cable transmission to the three
+palm servo angles, and publishes them on ``servo/targets``.  A bad command is logged with the
+valid range and nothing is published for it.  It also draws the measured palm for RViz.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from visualization_msgs.msg import MarkerArray
+
+from bricard_hand_msgs_py import converters, names, qos
+from bricard_hand_msgs_py.params import Param, declare_all
+from bricard_hand_msgs_py.runtime import run_node
+
+from .bricard import LINKS
+from .config import palm_from_params, palm_params
+from .workspace import PalmCommandError, PalmWorkspace
+
+
+class KinematicsNode(Node):
+    """Thin wiring: parameters -> :class:`PalmWorkspace`; topics -> its methods."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(names.KINEMATICS_NODE, **kwargs)
+        own = declare_all(
+            self,
+            [
+                Param("presets.closed", 0.110, "palm height of the 'closed' preset [m]", 0.0, 1.0),
+                Param("presets.half", 0.070, "palm height of the 'half' preset [m]", 0.0, 1.0),
+                Param("presets.open", 0.030, "palm height of the 'open' preset [m]", 0.0, 1.0),
+                Param(
+                    "workspace_margin",
+                    0.002,
+                    "commands closer than this to the singular ends of the height range are "
+                    "refused [m]",
+                    0.0,
+                    0.05,
+                ),
+                Param("frame_id", "palm_base", "frame of palm/markers (the M-triangle plane)"),
+                Param("marker_rate", 10.0, "palm/markers rate [Hz]; 0 disables", 0.0, 100.0),
+            ],
+        )
+        palm_values = declare_all(self, palm_params())
+        palm, transmission = palm_from_params(palm_values)
+        presets = {mode: float(own[f"presets.{mode}"]) for mode in names.PALM_MODES}
+        self.workspace = PalmWorkspace(palm, transmission, presets, own["workspace_margin"])
+        self._frame_id = str(own["frame_id"])
+        self._measured_l1: float | None = None
+
+        self._targets_pub = self.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
+        self._markers_pub = self.create_publisher(MarkerArray, names.PALM_MARKERS, qos.MARKERS)
+        self.create_subscription(Float64, names.PALM_HEIGHT_CMD, self._on_height, qos.COMMAND)
+        self.create_subscription(String, names.PALM_MODE_CMD, self._on_mode, qos.COMMAND)
+        self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, qos.STATE)
+        if own["marker_rate"] > 0:
+            self.create_timer(1.0 / own["marker_rate"], self._publish_markers)
+        low, high = self.workspace.height_limits
+        self.get_logger().info(
+            f"palm height commands accepted in [{low:.4f}, {high:.4f}] m; presets "
+            + ", ".join(f"{k}={v:.4f} m" for k, v in presets.items())
+        )
+
+    def _on_height(self, msg: Float64) -> None:
+        try:
+            angles = self.workspace.servo_targets_for_height(msg.data)
+        except PalmCommandError as exc:
+            self.get_logger().warning(f"{names.PALM_HEIGHT_CMD} refused: {exc}")
+            return
+        self._publish_targets(angles)
+
+    def _on_mode(self, msg: String) -> None:
+        try:
+            angles = self.workspace.servo_targets_for_mode(msg.data)
+        except PalmCommandError as exc:
+            self.get_logger().warning(f"{names.PALM_MODE_CMD} refused: {exc}")
+            return
+        self._publish_targets(angles)
+
+    def _publish_targets(self, angles: tuple[float, float, float]) -> None:
+        stamp = self.get_clock().now().to_msg()
+        self._targets_pub.publish(converters.joint_state(names.PALM_SERVOS, angles, stamp=stamp))
+
+    def _on_palm_state(self, msg: JointState) -> None:
+        if msg.name and msg.name[0] == names.PALM_STATE_NAMES[0] and msg.position:
+            l1 = float(msg.position[0])
+            self._measured_l1 = l1 if math.isfinite(l1) else None
+
+    def _publish_markers(self) -> None:
+        if self._measured_l1 is None:
+            return
+        try:
+            joints = self.workspace.palm.joint_positions(self._measured_l1)
+        except ValueError:
+            return  # a measured L1 at a singular end: nothing sensible to draw
+        stamp = self.get_clock().now().to_msg()
+        self._markers_pub.publish(converters.palm_markers(joints, LINKS, self._frame_id, stamp))
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(KinematicsNode, args)
+
+
+if __name__ == "__main__":
+    main()
