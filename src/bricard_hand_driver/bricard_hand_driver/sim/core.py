@@ -13,11 +13,13 @@ process send JSON lines to the control socket, each answered by one JSON line.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import os
 import queue
 import select
 import socket
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -131,6 +133,7 @@ class SimCore:
 
     # -- loop -------------------------------------------------------------------------------
     def _run(self) -> None:
+        _precise_timers()
         next_tick = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
@@ -236,6 +239,13 @@ class SimCore:
 
     def _cmd_replug(self, cmd: dict[str, Any]) -> None:
         self._device_for_port(cmd).link.open()
+
+
+def _precise_timers() -> None:
+    """Linux: 1 us timer slack for this thread (default 50 us), so replies leave when due."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK, nanoseconds
 
 
 def send_control(path: Path | str, cmd: dict[str, Any], timeout: float = 5.0) -> Any:
