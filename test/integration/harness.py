@@ -1,142 +1,20 @@
-"""Running the real stack for integration tests: the simulator, node processes, a test node.
-
-Nodes are started from the colcon install tree exactly as ``ros2 run`` starts them (the
-executable in ``install/<pkg>/lib/<pkg>/``, after sourcing ``install/setup.sh``), with the
-project's parameter file and ``-p`` overrides for the simulator's port paths.
-"""
+"""The integration tests' view of :mod:`bricard_hand_driver.stack`, rooted at this checkout."""
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
-import select
-import signal
-import subprocess
-import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
 
-import pytest
+os.environ.setdefault("BRICARD_WS", str(Path(__file__).resolve().parents[2]))
 
-ROOT = Path(__file__).resolve().parents[2]
-INSTALL = ROOT / "install"
-NAMESPACE = "/bricard_hand"
-T = TypeVar("T")
+from bricard_hand_driver.stack import (  # noqa: E402
+    Process,
+    ros_client_node,
+    start_node,
+    start_sim,
+    wait_for,
+)
 
+ros_test_node = ros_client_node
 
-def executable(package: str, name: str) -> Path:
-    path = INSTALL / package / "lib" / package / name
-    if not path.is_file():
-        pytest.fail(f"{path.relative_to(ROOT)} is missing: build the workspace first (make test)")
-    return path
-
-
-class Process:
-    """A child process with its output in a log file; stopped with SIGINT, then harder."""
-
-    def __init__(self, cmd: Sequence[str], log: Path, stdout_pipe: bool = False) -> None:
-        self.cmd = list(cmd)
-        self.log_path = log
-        self._log = log.open("wb")
-        self.popen = subprocess.Popen(  # noqa: S603 - our own executables
-            ["bash", "-c", '. "$0/setup.sh" && exec "$@"', str(INSTALL), *self.cmd],
-            cwd=ROOT,
-            stdout=subprocess.PIPE if stdout_pipe else self._log,
-            stderr=self._log,
-            start_new_session=True,
-        )
-
-    def read_json_line(self, timeout: float = 20.0) -> dict[str, Any]:
-        assert self.popen.stdout is not None
-        deadline = time.monotonic() + timeout
-        buf = b""
-        while not buf.endswith(b"\n"):
-            left = deadline - time.monotonic()
-            if left <= 0 or self.popen.poll() is not None:
-                raise RuntimeError(f"no JSON line from {self.cmd[0]}: {self.log_text()}")
-            ready, _, _ = select.select([self.popen.stdout], [], [], left)
-            if ready:
-                buf += os.read(self.popen.stdout.fileno(), 4096)
-        return json.loads(buf)
-
-    def alive(self) -> bool:
-        return self.popen.poll() is None
-
-    def signal(self, sig: int) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.popen.pid, sig)
-
-    def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL; returns the exit code."""
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if self.popen.poll() is not None:
-                break
-            self.signal(sig)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.popen.wait(timeout)
-        self._log.close()
-        return self.popen.returncode
-
-    def log_text(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors="replace")[-4000:]
-
-
-def start_sim(tmp: Path, *args: str) -> tuple[Process, dict[str, Any]]:
-    sim = Process(
-        [str(executable("bricard_hand_driver", "hardware_sim")), "--dir", str(tmp), *args],
-        tmp / "hardware_sim.log",
-        stdout_pipe=True,
-    )
-    return sim, sim.read_json_line()
-
-
-def start_node(
-    tmp: Path,
-    package: str,
-    name: str,
-    params: dict[str, Any] | None = None,
-    params_file: Path = ROOT / "config" / "sim.yaml",
-) -> Process:
-    cmd = [str(executable(package, name)), "--ros-args", "-r", f"__ns:={NAMESPACE}"]
-    cmd += ["--params-file", str(params_file)]
-    for key, value in (params or {}).items():
-        cmd += ["-p", f"{key}:={json.dumps(value) if not isinstance(value, str) else value}"]
-    return Process(cmd, tmp / f"{name}.log")
-
-
-def wait_for(predicate: Callable[[], T], timeout: float, what: str, poll: float = 0.01) -> T:
-    """Poll ``predicate`` until it returns something truthy; fail naming ``what``."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(poll)
-
-
-@contextlib.contextmanager
-def ros_test_node(name: str = "test_driver") -> Iterator[Any]:
-    """An rclpy node spun in a background thread; yields it."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node(name, namespace=NAMESPACE, context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
-        yield node
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        thread.join(timeout=5)
+__all__ = ["Process", "ros_test_node", "start_node", "start_sim", "wait_for"]

@@ -72,7 +72,8 @@ class PalmWorkspace:
     def servo_targets_for_mode(self, mode: object) -> tuple[float, float, float]:
         """Goal angles [rad] of the named preset."""
         if not isinstance(mode, str) or mode.strip().lower() not in self.presets:
+            shown = repr(mode) if len(repr(mode)) <= 40 else repr(mode)[:37] + "..."
             raise PalmCommandError(
-                f"unknown palm mode {mode!r}; allowed: {', '.join(self.presets)}"
+                f"unknown palm mode {shown}; allowed: {', '.join(self.presets)}"
             )
         return self.servo_targets_for_height(self.presets[mode.strip().lower()])

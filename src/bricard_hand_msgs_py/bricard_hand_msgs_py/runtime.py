@@ -24,7 +24,7 @@ def _interrupt(_signum: int, _frame: FrameType | None) -> None:
 def run_node(
     make_node: Callable[[], Node],
     args: list[str] | None = None,
-    executor: Executor | None = None,
+    make_executor: Callable[[], Executor] = SingleThreadedExecutor,
     close: Callable[[Node], None] | None = None,
 ) -> None:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM, then ``close`` it and shut down."""
@@ -34,7 +34,7 @@ def run_node(
     node = None
     try:
         node = make_node()
-        executor = executor or SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

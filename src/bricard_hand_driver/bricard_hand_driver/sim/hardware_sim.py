@@ -29,8 +29,8 @@ from typing import Any
 
 from .core import SimCore
 from .pty_link import PtyLink
-from .servo_bus_sim import SimulatedServoBus
 from .sensor_board_sim import SimulatedSensorBoard
+from .servo_bus_sim import SimulatedServoBus
 
 
 class HardwareSim:
@@ -47,6 +47,9 @@ class HardwareSim:
         directory: Path | None = None,
         seed: int = 0,
         control_socket: bool = True,
+        servo_initial_positions: dict[int, int] | None = None,
+        servo_return_delay_us: float | None = None,
+        servo_echo: bool = False,
     ) -> None:
         self._tmpdir = None
         if directory is None:
@@ -55,7 +58,9 @@ class HardwareSim:
         self.directory = Path(directory)
         self.core = SimCore()
         self.servo_bus = SimulatedServoBus(
-            PtyLink(self.directory / "servo", servo_baud), servo_ids=servo_ids, seed=seed
+            PtyLink(self.directory / "servo", servo_baud), servo_ids=servo_ids, seed=seed,
+            initial_positions=servo_initial_positions, return_delay_us=servo_return_delay_us,
+            echo=servo_echo,
         )
         self.servo_bus.register_commands(self.core)
         self.core.add_device(self.servo_bus)
@@ -126,10 +131,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--servo-ids", default="1,2,3,4,5,6", help="comma-separated servo IDs")
     parser.add_argument("--servo-baud", type=int, default=1_000_000)
     parser.add_argument("--sensor-baud", type=int, default=1_000_000)
-    parser.add_argument("--sensor-rate", type=float, default=None, help="frames/s (default: firmware's)")
+    parser.add_argument(
+        "--sensor-rate", type=int, default=None, help="frames/s (default: the firmware's)"
+    )
     parser.add_argument("--no-sensor", action="store_true", help="serve the servo bus only")
     parser.add_argument("--dir", type=Path, default=None, help="where to put the port links")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--initial-positions", default="",
+                        help="servo start positions in ticks, e.g. 1=1000,4=3000 (default 2048)")
+    parser.add_argument("--return-delay-us", type=float, default=None,
+                        help="servo return delay (sets register 7; default 0)")
+    parser.add_argument("--echo", action="store_true", help="adapter echoes host bytes")
     return parser
 
 
@@ -137,8 +149,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         ids = [int(x) for x in args.servo_ids.split(",") if x.strip()]
+        starts = {int(k): int(v) for k, v in
+                  (item.split("=") for item in args.initial_positions.split(",") if item.strip())}
     except ValueError:
-        print(f"hardware_sim: --servo-ids must be integers, got {args.servo_ids!r}", file=sys.stderr)
+        print(f"hardware_sim: --servo-ids must be integers and --initial-positions ID=ticks, "
+              f"got {args.servo_ids!r} / {args.initial_positions!r}", file=sys.stderr)
         return 2
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
@@ -150,6 +165,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         sensor_rate_hz=args.sensor_rate,
         directory=args.dir,
         seed=args.seed,
+        servo_initial_positions=starts,
+        servo_return_delay_us=args.return_delay_us,
+        servo_echo=args.echo,
     )
     done = threading.Event()
 

@@ -1,0 +1,369 @@
+"""``driver`` node: the only owner of the servo bus and the sensor port (a lifecycle node).
+
+configure opens and checks both ports; activate holds every servo where it is and only then
+enables torque; deactivate relaxes; cleanup closes the ports.  With ``auto_start`` (default)
+the node runs configure and activate itself, retrying until the hardware is there, so a
+plain ``ros2 run`` gives a working hand.
+
+A fixed-rate bus cycle reads the servos and the fingertip board and publishes what it read;
+a servo target is written from its own callback the moment it arrives.  Everything about
+bytes, limits and reconnection lives in :class:`~bricard_hand_driver.hand_io.HandIO`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from bricard_hand_kinematics.config import palm_from_params, palm_params
+from bricard_hand_msgs_py import converters, names, qos
+from bricard_hand_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, StatusBuilder
+from bricard_hand_msgs_py.params import Param, declare_all
+from bricard_hand_msgs_py.runtime import run_node
+
+from .errors import HandError
+from .feetech.control_table import error_names
+from .hand_config import GoalRejectedError, HandConfig
+from .hand_io import CycleResult, HandIO, HandIOSettings
+from .palm_state import PalmEstimator
+from .sensor.calibration import CalibrationConfig
+from .sensor_params import sensor_params
+
+DRIVER_PARAMS = [
+    Param("servo_port", "/dev/bricard_servo", "Feetech bus serial port (URT-1)"),
+    Param("sensor_port", "/dev/bricard_sensor", "fingertip sensor board serial port (Nano)"),
+    Param("servo_baud", 1_000_000, "servo bus baud rate", 9600, 1_000_000),
+    Param("sensor_baud", 1_000_000, "sensor board baud rate", 9600, 2_000_000),
+    Param("cycle_rate", 200.0, "bus cycle rate [Hz]", 1.0, 1000.0),
+    Param("diagnostics_rate", 1.0, "/diagnostics rate [Hz]", 0.1, 10.0),
+    Param("auto_start", True, "configure and activate at start (retrying until it works)"),
+    Param("relax_on_shutdown", True, "disable torque when the node shuts down"),
+    Param("retries", 2, "bus retries per read", 0, 10),
+    Param("adapter_margin", 0.004, "USB adapter latency allowance per reply [s]", 0.0, 0.1),
+    Param("stall_torque", 1.9, "servo torque at full load, for effort [N m]", 0.1, 100.0),
+    Param("feedback_loss_cycles", 3, "missed reads before a servo counts as lost", 1, 100),
+    Param("reconnect_interval", 0.2, "seconds between reconnect attempts", 0.01, 10.0),
+    Param("sensor_stale_timeout", 0.1, "sensor data older than this is stale [s]", 0.01, 5.0),
+    Param("frame_prefix", "", "prefix of the fingertip frame ids (e.g. 'left_')"),
+    Param("servos.names", list(names.SERVO_NAMES), "servo names", read_only=True),
+    Param("servos.ids", [1, 2, 3, 4, 5, 6], "bus IDs, in the order of servos.names"),
+    Param("servos.min_angle", [-3.0] * 3 + [-0.2] * 3, "lowest goal per servo [rad]"),
+    Param("servos.max_angle", [3.0] * 3 + [2.6] * 3, "highest goal per servo [rad]"),
+]
+
+
+class DriverNode(LifecycleNode):
+    """Thin wiring of HandIO to topics, services, timers and the lifecycle."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(names.DRIVER_NODE, **kwargs)
+        self.p = declare_all(self, DRIVER_PARAMS)
+        palm_values = declare_all(self, palm_params())
+        sensor_values = declare_all(self, sensor_params())
+        self.hand = HandConfig.from_lists(
+            self.p["servos.names"], self.p["servos.ids"],
+            self.p["servos.min_angle"], self.p["servos.max_angle"],
+        )
+        _, transmission = palm_from_params(palm_values)
+        self.palm = PalmEstimator(transmission)
+        self.calibration = CalibrationConfig.from_parameters(sensor_values)
+        self.io: HandIO | None = None
+        self._cmd_group = MutuallyExclusiveCallbackGroup()
+        self._cycle_thread: threading.Thread | None = None
+        self._cycle_stop = threading.Event()
+        self._last_cycle: CycleResult | None = None
+        self._cycle_times: list[float] = []
+        self._last_forces: tuple[float, ...] | None = None
+        self._frames = [f"{self.p['frame_prefix']}{n}_tip" for n in names.FINGER_SERVOS]
+
+        self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
+        self._palm_pub = self.create_publisher(JointState, names.PALM_STATE, qos.STATE)
+        self._metrics_pub = self.create_publisher(
+            Float64MultiArray, names.PALM_METRICS, qos.STATE
+        )
+        self._force_pubs = [
+            self.create_publisher(WrenchStamped, topic, qos.STATE) for topic in names.FINGER_FORCES
+        ]
+        self.create_subscription(
+            JointState, names.SERVO_TARGETS, self._on_targets, qos.COMMAND,
+            callback_group=self._cmd_group,
+        )
+        self.create_service(
+            SetBool, names.TORQUE_ENABLE, self._on_torque, callback_group=self._cmd_group
+        )
+        self.create_service(Trigger, names.STOP, self._on_stop, callback_group=self._cmd_group)
+        self.diagnostics = DiagnosticsPublisher(self, hardware_id="bricard_hand")
+        self._add_diagnostics()
+        self.create_timer(1.0 / self.p["diagnostics_rate"], self.diagnostics.publish)
+        self._start_timer = None
+        if self.p["auto_start"]:
+            self._start_timer = self.create_timer(0.05, self._auto_start)
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def _auto_start(self) -> None:
+        """configure + activate, retried every second until both succeed."""
+        state = self._state_machine.current_state[1]
+        if state == "unconfigured":
+            self.trigger_configure()
+        elif state == "inactive":
+            self.trigger_activate()
+        if self._state_machine.current_state[1] == "active":
+            self._start_timer.cancel()
+        else:
+            self._start_timer.timer_period_ns = 1_000_000_000
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        settings = HandIOSettings(
+            servo_port=self.p["servo_port"],
+            sensor_port=self.p["sensor_port"],
+            servo_baud=self.p["servo_baud"],
+            sensor_baud=self.p["sensor_baud"],
+            retries=self.p["retries"],
+            adapter_margin_s=self.p["adapter_margin"],
+            stall_torque_nm=self.p["stall_torque"],
+            feedback_loss_cycles=self.p["feedback_loss_cycles"],
+            reconnect_interval_s=self.p["reconnect_interval"],
+            sensor_stale_s=self.p["sensor_stale_timeout"],
+        )
+        io = HandIO(settings, self.hand, self.calibration)
+        try:
+            io.configure(time.monotonic())
+        except HandError as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self.io = io
+        self.get_logger().info(
+            f"configured: servos {dict(zip(self.hand.names, self.hand.ids, strict=True))} on "
+            f"{settings.servo_port}, sensor board on {settings.sensor_port}"
+        )
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        assert self.io is not None
+        try:
+            self.io.activate()
+        except HandError as exc:
+            self.get_logger().error(f"activate failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self._cycle_stop.clear()
+        self._cycle_thread = threading.Thread(
+            target=self._cycle_loop, name="bus-cycle", daemon=True
+        )
+        self._cycle_thread.start()
+        self.get_logger().info("active: goals set to present positions, torque on")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_cycle()
+        if self.io is not None:
+            self.io.deactivate()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_cycle()
+        if self.io is not None:
+            self.io.cleanup()
+            self.io = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_cycle()
+        if self.io is not None:
+            if self.p["relax_on_shutdown"]:
+                self.io.relax()
+            self.io.cleanup()
+            self.io = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_cycle(self) -> None:
+        self._cycle_stop.set()
+        if self._cycle_thread is not None:
+            self._cycle_thread.join(timeout=2.0)
+            self._cycle_thread = None
+
+    # -- the bus cycle -----------------------------------------------------------------------
+    def _cycle_loop(self) -> None:
+        """Fixed-rate bus cycle on its own thread, so no executor callback waits for it.
+
+        rclpy timers on a loaded 2-core machine drift well below 200 Hz; a monotonic
+        deadline loop holds the rate, and publishing from this thread is safe.
+        """
+        period = 1.0 / self.p["cycle_rate"]
+        deadline = time.monotonic()
+        while not self._cycle_stop.is_set():
+            try:
+                self._cycle()
+            except Exception as exc:  # noqa: BLE001 - the cycle must survive anything
+                self.get_logger().error(f"bus cycle failed: {exc!r}", throttle_duration_sec=1.0)
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -period:  # fell behind by a whole cycle: do not burst to catch up
+                deadline = time.monotonic()
+            elif delay > 0:
+                self._cycle_stop.wait(delay)
+
+    def _cycle(self) -> None:
+        io = self.io
+        if io is None:
+            return
+        now = time.monotonic()
+        result = io.cycle(now)
+        self._last_cycle = result
+        self._cycle_times.append(now)
+        if len(self._cycle_times) > 400:
+            del self._cycle_times[:200]
+        if result.reconnected:
+            self.get_logger().info("servo bus back: positions re-read and held")
+        stamp = self.get_clock().now().to_msg()
+        fresh = [j for j in result.joints if j.fresh]
+        if fresh:
+            self._joint_pub.publish(
+                converters.joint_state(
+                    [j.name for j in fresh],
+                    [j.position for j in fresh],
+                    [j.velocity for j in fresh],
+                    [j.effort for j in fresh],
+                    stamp=stamp,
+                )
+            )
+        palm = self.palm.update({j.name: j.position for j in fresh})
+        if palm is not None:
+            self._palm_pub.publish(converters.palm_state(palm.l1, palm.l2, palm.l3, stamp))
+            self._metrics_pub.publish(converters.metrics_array(palm.metrics))
+        if result.samples and not result.sensor_stale:
+            forces = result.samples[-1].forces_n
+            self._last_forces = forces
+            for pub, frame, force in zip(self._force_pubs, self._frames, forces, strict=True):
+                pub.publish(converters.fingertip_force(force, frame, stamp))
+
+    # -- commands ----------------------------------------------------------------------------
+    def _on_targets(self, msg: JointState) -> None:
+        if self.io is None:
+            self.get_logger().warning(f"{names.SERVO_TARGETS} ignored: the driver is not active")
+            return
+        try:
+            targets = converters.targets_from_joint_state(msg, self.hand.names)
+            self.io.set_targets(targets)
+        except (ValueError, GoalRejectedError) as exc:
+            self.get_logger().warning(
+                f"{names.SERVO_TARGETS} refused, nothing written: {exc}",
+                throttle_duration_sec=0.5,
+            )
+
+    def _on_torque(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if self.io is None:
+            response.success, response.message = False, "the driver is not configured"
+            return response
+        try:
+            if request.data:
+                self.io.enable_torque()
+                response.message = "torque on; goals set to the present positions"
+            else:
+                self.io.relax()
+                response.message = "torque off: servos relaxed"
+            response.success = True
+        except HandError as exc:
+            response.success, response.message = False, str(exc)
+        self.get_logger().info(f"torque_enable({request.data}): {response.message}")
+        return response
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.io is None:
+            response.success, response.message = False, "the driver is not configured"
+            return response
+        self.io.stop()
+        response.success, response.message = True, "stopped: every servo holds its position"
+        self.get_logger().info(response.message)
+        return response
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def _add_diagnostics(self) -> None:
+        for spec in self.hand.servos:
+            self.diagnostics.add(f"servo {spec.name}", self._servo_task(spec.name, spec.servo_id))
+        self.diagnostics.add("servo bus", self._bus_task)
+        self.diagnostics.add("sensor link", self._sensor_task)
+
+    def _servo_task(self, name: str, servo_id: int) -> Any:
+        def task(stat: StatusBuilder) -> None:
+            stat.add("id", servo_id)
+            if self.io is None or self.io.bus is None:
+                stat.summary(WARN, "not configured")
+                return
+            reading = self.io.readings().get(name)
+            bus_stats = self.io.bus.stats
+            stat.add("consecutive_misses", bus_stats.consecutive_misses.get(servo_id, 0))
+            stat.add("total_misses", bus_stats.total_misses.get(servo_id, 0))
+            if reading is None:
+                stat.summary(ERROR, "no reading yet")
+                return
+            stat.add("position_rad", reading.position)
+            stat.add("load", reading.load)
+            stat.add("voltage_v", reading.voltage)
+            stat.add("temperature_c", reading.temperature)
+            stat.add("error_byte", f"0x{reading.error:02X}")
+            if name in self.io.stats.lost_servos:
+                stat.summary(ERROR, "feedback lost: holding")
+            elif reading.error:
+                stat.summary(ERROR, "servo error: " + ", ".join(error_names(reading.error)))
+            elif not reading.fresh:
+                stat.summary(WARN, "missed the last read")
+            else:
+                stat.summary(OK, "ok")
+
+        return task
+
+    def _bus_task(self, stat: StatusBuilder) -> None:
+        if self.io is None or self.io.bus is None:
+            stat.summary(WARN, "not configured")
+            return
+        io, bus = self.io, self.io.bus
+        s = bus.stats
+        for key in ("transactions", "timeouts", "checksum_errors", "retries", "protocol_errors"):
+            stat.add(key, getattr(s, key))
+        for key in ("cycles", "goal_writes", "goals_rejected", "servo_disconnects",
+                    "servo_reconnects"):
+            stat.add(key, getattr(io.stats, key))
+        times = self._cycle_times
+        rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 2 else 0.0
+        stat.add("cycle_rate_hz", rate)
+        stat.add("last_error", io.stats.last_error)
+        if not io.servo_connected:
+            stat.summary(ERROR, f"servo port disconnected, reconnecting: {io.stats.last_error}")
+        elif rate < 0.9 * self.p["cycle_rate"] and len(times) > 2:
+            stat.summary(WARN, f"bus cycle at {rate:.0f} Hz of {self.p['cycle_rate']:.0f} Hz")
+        else:
+            stat.summary(OK, "ok")
+
+    def _sensor_task(self, stat: StatusBuilder) -> None:
+        if self.io is None or self.io.sensor is None:
+            stat.summary(WARN, "not configured")
+            return
+        now = time.monotonic()
+        for key, value in self.io.sensor.diagnostics(now).items():
+            stat.add(key, value)
+        if self.io.sensor.is_stale(now):
+            stat.summary(ERROR, f"sensor stream stale ({self.io.sensor.state.value})")
+        else:
+            stat.summary(OK, "streaming")
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(
+        DriverNode,
+        args,
+        make_executor=lambda: MultiThreadedExecutor(num_threads=2),
+        close=lambda node: node.on_shutdown(None),  # type: ignore[attr-defined,arg-type]
+    )
+
+
+if __name__ == "__main__":
+    main()

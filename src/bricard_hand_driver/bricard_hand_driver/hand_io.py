@@ -1,0 +1,377 @@
+"""The hand's two serial links and the safety rules around them (no rclpy here).
+
+:class:`HandIO` owns the Feetech bus and the fingertip sensor link and enforces what the
+driver promises:
+
+- activation writes every goal equal to the present position *before* torque goes on, so the
+  hand never jumps; a servo found outside its configured limits refuses activation;
+- a target outside a servo's configured limits is refused whole (never clamped);
+- a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held;
+- when the servo port vanishes the cycle keeps running, reconnects when it comes back, and
+  re-reads positions (and makes them the goals) before writing anything else.
+
+The ROS node calls :meth:`cycle` from a timer and publishes the :class:`CycleResult`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from .errors import ConfigurationError, HandError, TransportError
+from .feetech.bus import FeetechBus, Miss, ServoState
+from .feetech.units import rad_to_ticks
+from .hand_config import GoalRejectedError, HandConfig
+from .sensor.calibration import CalibrationConfig
+from .sensor.link import ForceSample, SensorLink
+
+
+@dataclass(frozen=True, slots=True)
+class HandIOSettings:
+    servo_port: str
+    sensor_port: str
+    servo_baud: int = 1_000_000
+    sensor_baud: int = 1_000_000
+    retries: int = 2
+    adapter_margin_s: float = 0.004
+    stall_torque_nm: float = 1.9  # STS3215 at 7.4 V: effort = load fraction * this
+    feedback_loss_cycles: int = 3  # consecutive misses after which a servo is "lost"
+    reconnect_interval_s: float = 0.2
+    sensor_stale_s: float = 0.1
+    sensor_handshake_s: float = 3.5
+
+
+@dataclass(frozen=True, slots=True)
+class JointReading:
+    name: str
+    position: float  # rad
+    velocity: float  # rad/s
+    effort: float  # N m
+    load: float  # fraction of full duty, signed
+    voltage: float  # V
+    temperature: float  # degC
+    error: int  # status error byte
+    fresh: bool  # read in this cycle
+
+
+@dataclass(frozen=True, slots=True)
+class CycleResult:
+    joints: tuple[JointReading, ...]  # only servos read at least once since (re)connect
+    samples: tuple[ForceSample, ...]  # new fingertip samples since the last cycle
+    servo_connected: bool
+    sensor_stale: bool
+    reconnected: bool  # the servo bus came back in this cycle
+
+
+@dataclass(slots=True)
+class IOStats:
+    cycles: int = 0
+    goal_writes: int = 0
+    goals_rejected: int = 0
+    servo_disconnects: int = 0
+    servo_reconnects: int = 0
+    last_error: str = ""
+    lost_servos: set[str] = field(default_factory=set)
+
+
+class HandIO:
+    """Both links, one lock around state that callbacks and the cycle share."""
+
+    def __init__(
+        self, settings: HandIOSettings, hand: HandConfig, calibration: CalibrationConfig
+    ) -> None:
+        self.settings = settings
+        self.hand = hand
+        self.calibration = calibration
+        self.stats = IOStats()
+        self.bus: FeetechBus | None = None
+        self.sensor: SensorLink | None = None
+        self.torque_on = False
+        self.active = False
+        self._lock = threading.RLock()
+        self._readings: dict[int, JointReading] = {}
+        self._goals: dict[int, int] = {}
+        self._servo_connected = False
+        self._next_reconnect = 0.0
+        self._names = {s.servo_id: s.name for s in hand.servos}
+        self._groups = {
+            s.servo_id: s.name.split("_")[0] for s in hand.servos
+        }  # palm_1 -> "palm", finger_2 -> "finger"
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def configure(self, now: float) -> None:
+        """Open and check both links; raises HandError with what was wrong."""
+        s = self.settings
+        bus = FeetechBus(
+            s.servo_port, s.servo_baud, retries=s.retries, adapter_margin_s=s.adapter_margin_s
+        )
+        try:
+            self._check_bus(bus)
+        except HandError:
+            bus.close()
+            raise
+        sensor = SensorLink(
+            s.sensor_port,
+            self.calibration,
+            baudrate=s.sensor_baud,
+            stale_after_s=s.sensor_stale_s,
+            handshake_timeout_s=s.sensor_handshake_s,
+        )
+        try:
+            sensor.connect()
+        except HandError:
+            sensor.close()
+            bus.close()
+            raise
+        self.bus, self.sensor = bus, sensor
+        self._servo_connected = True
+
+    def _check_bus(self, bus: FeetechBus) -> None:
+        infos = bus.connect(self.hand.ids)
+        problems = []
+        for spec in self.hand.servos:
+            info = infos[spec.servo_id]
+            if info.multi_turn:
+                continue
+            if spec.min_ticks < info.min_angle_limit or spec.max_ticks > info.max_angle_limit:
+                problems.append(
+                    f"{spec.name} (id {spec.servo_id}): configured limits "
+                    f"{spec.min_ticks}..{spec.max_ticks} ticks exceed the servo's own angle "
+                    f"limits {info.min_angle_limit}..{info.max_angle_limit}"
+                )
+        if problems:
+            raise ConfigurationError("; ".join(problems))
+
+    def activate(self) -> None:
+        """Hold every servo where it is, then enable torque: the hand never jumps."""
+        with self._lock:
+            bus = self._require_bus()
+            states = bus.sync_read_state(self.hand.ids)
+            missing = [self._names[i] for i, st in states.items() if isinstance(st, Miss)]
+            if missing:
+                raise HandError(f"cannot activate: no position from {', '.join(missing)}")
+            outside = [
+                f"{self._names[i]} at {st.position} ticks"
+                for i, st in states.items()
+                if isinstance(st, ServoState) and not self.hand.within_limits(i, st.position)
+            ]
+            if outside:
+                raise HandError(
+                    "cannot activate: servo(s) outside their configured limits ("
+                    + ", ".join(outside)
+                    + "); move them inside by hand with torque off"
+                )
+            self._update_readings(states)
+            self._goals = {i: st.position for i, st in states.items()}  # type: ignore[union-attr]
+            bus.sync_write_goals(self._goals)
+            self.stats.goal_writes += 1
+            bus.write_torque_enable(self.hand.ids, True)
+            self.torque_on = True
+            self.active = True
+
+    def deactivate(self) -> None:
+        with self._lock:
+            self.active = False
+            self.relax()
+
+    def relax(self) -> None:
+        """Torque off on every servo (best effort: the bus may be gone)."""
+        with self._lock:
+            self.torque_on = False
+            if self.bus is not None and self._servo_connected:
+                try:
+                    self.bus.write_torque_enable(self.hand.ids, False)
+                except HandError as exc:
+                    self.stats.last_error = f"relax: {exc}"
+
+    def enable_torque(self) -> None:
+        """Goals to the present positions, then torque on (as activate, on a running hand)."""
+        with self._lock:
+            if not self.active:
+                raise HandError("the driver is not active")
+            self.activate()
+
+    def cleanup(self) -> None:
+        with self._lock:
+            self.active = False
+            if self.bus is not None:
+                self.bus.close()
+            if self.sensor is not None:
+                self.sensor.close()
+            self.bus = self.sensor = None
+            self._servo_connected = False
+            self._readings.clear()
+
+    def _require_bus(self) -> FeetechBus:
+        if self.bus is None or not self._servo_connected:
+            raise HandError("the servo bus is not connected")
+        return self.bus
+
+    # -- commands --------------------------------------------------------------------------
+    def set_targets(self, targets: Mapping[str, float]) -> dict[int, int]:
+        """Validate and write goal angles [rad] by servo name now; returns the goals written.
+
+        Raises :class:`GoalRejectedError` (nothing written) for limits, unknown names, a relaxed or
+        disconnected hand, or a servo whose feedback is lost.
+        """
+        with self._lock:
+            try:
+                goals = self.hand.goal_ticks(targets)
+                if not self.active or not self.torque_on:
+                    raise GoalRejectedError("torque is off: enable it (torque_enable) first")
+                if not self._servo_connected:
+                    raise GoalRejectedError("the servo bus is disconnected; waiting for it")
+                lost = [self._names[i] for i in goals if self._names[i] in self.stats.lost_servos]
+                if lost:
+                    raise GoalRejectedError(f"no feedback from {', '.join(lost)}: holding")
+            except GoalRejectedError:
+                self.stats.goals_rejected += 1
+                raise
+            self._goals.update(goals)
+            self._write_goals(goals)
+            return goals
+
+    def stop(self) -> None:
+        """Stop all motion now: every goal becomes the last measured position."""
+        with self._lock:
+            hold = {i: r for i, r in self._present_ticks().items()}
+            self._goals.update(hold)
+            if self.active and self.torque_on and self._servo_connected:
+                self._write_goals(hold)
+
+    def _present_ticks(self) -> dict[int, int]:
+        return {i: rad_to_ticks(r.position) for i, r in self._readings.items()}
+
+    def _write_goals(self, goals: Mapping[int, int]) -> None:
+        bus = self._require_bus()
+        try:
+            bus.sync_write_goals(goals)
+            self.stats.goal_writes += 1
+        except TransportError as exc:
+            self._lost_bus(exc)
+            raise GoalRejectedError(f"servo bus write failed: {exc}") from exc
+
+    # -- the cycle -------------------------------------------------------------------------
+    def cycle(self, now: float) -> CycleResult:
+        """Read every servo and the sensor board once; reconnect what has vanished."""
+        with self._lock:
+            self.stats.cycles += 1
+            reconnected = False
+            if self.bus is not None and not self._servo_connected and now >= self._next_reconnect:
+                reconnected = self._try_reconnect(now)
+            if self.bus is not None and self._servo_connected:
+                try:
+                    states = self.bus.sync_read_state(self.hand.ids)
+                except TransportError as exc:
+                    self._lost_bus(exc)
+                    self._next_reconnect = now + self.settings.reconnect_interval_s
+                else:
+                    self._update_readings(states)
+                    self._check_feedback()
+            samples: list[ForceSample] = []
+            stale = True
+            if self.sensor is not None:
+                try:
+                    samples = self.sensor.poll(now)
+                except HandError as exc:
+                    self.stats.last_error = f"sensor: {exc}"
+                stale = self.sensor.is_stale(now)
+            return CycleResult(
+                joints=tuple(self._readings[i] for i in self.hand.ids if i in self._readings),
+                samples=tuple(samples),
+                servo_connected=self._servo_connected,
+                sensor_stale=stale,
+                reconnected=reconnected,
+            )
+
+    def _update_readings(self, states: Mapping[int, ServoState | Miss]) -> None:
+        torque = self.settings.stall_torque_nm
+        for sid, st in states.items():
+            if isinstance(st, ServoState):
+                load = st.load_fraction
+                self._readings[sid] = JointReading(
+                    self._names[sid],
+                    st.position_rad,
+                    st.speed_rad_s,
+                    load * torque,
+                    load,
+                    st.voltage_v,
+                    float(st.temperature),
+                    st.error,
+                    True,
+                )
+            elif sid in self._readings:
+                old = self._readings[sid]
+                self._readings[sid] = JointReading(
+                    old.name, old.position, 0.0, old.effort, old.load, old.voltage,
+                    old.temperature, old.error, False,
+                )
+
+    def _check_feedback(self) -> None:
+        """Servos missing too many reads in a row are lost; their group is held."""
+        assert self.bus is not None
+        misses = self.bus.stats.consecutive_misses
+        limit = self.settings.feedback_loss_cycles
+        for sid, name in self._names.items():
+            lost = misses.get(sid, 0) >= limit
+            if lost and name not in self.stats.lost_servos:
+                self.stats.lost_servos.add(name)
+                self.stats.last_error = f"feedback lost from {name}"
+                group = self._groups[sid]
+                hold = {
+                    i: g
+                    for i, g in self._present_ticks().items()
+                    if self._groups[i] == group and i != sid
+                }
+                if hold and self.active and self.torque_on:
+                    self._goals.update(hold)
+                    try:
+                        self.bus.sync_write_goals(hold)
+                    except TransportError as exc:
+                        self._lost_bus(exc)
+            elif not lost:
+                self.stats.lost_servos.discard(name)
+
+    def _lost_bus(self, exc: Exception) -> None:
+        if self._servo_connected:
+            self.stats.servo_disconnects += 1
+        self._servo_connected = False
+        self.stats.last_error = f"servo bus: {exc}"
+        if self.bus is not None:
+            self.bus.close()
+
+    def _try_reconnect(self, now: float) -> bool:
+        """Reopen, re-check, re-read positions, hold them, and only then restore torque."""
+        assert self.bus is not None
+        self._next_reconnect = now + self.settings.reconnect_interval_s
+        try:
+            self.bus.reopen()
+            self._check_bus(self.bus)
+            states = self.bus.sync_read_state(self.hand.ids)
+            if any(isinstance(st, Miss) for st in states.values()):
+                raise HandError("not every servo answered after reconnecting")
+            self._readings.clear()
+            self._update_readings(states)
+            self._goals = {i: st.position for i, st in states.items()}  # type: ignore[union-attr]
+            self._servo_connected = True
+            if self.active and self.torque_on:
+                self.bus.sync_write_goals(self._goals)
+                self.bus.write_torque_enable(self.hand.ids, True)
+        except (HandError, ValueError) as exc:
+            self.stats.last_error = f"reconnect: {exc}"
+            self._servo_connected = False
+            self.bus.close()
+            return False
+        self.stats.servo_reconnects += 1
+        self.stats.lost_servos.clear()
+        return True
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def readings(self) -> dict[str, JointReading]:
+        with self._lock:
+            return {r.name: r for r in self._readings.values()}
+
+    @property
+    def servo_connected(self) -> bool:
+        return self._servo_connected
