@@ -47,3 +47,13 @@
       open: 0.030
     workspace_margin: 0.002
     marker_rate: 10.0
+
+/**/grasp_controller:
+  ros__parameters:
+    target_force: 2.0          # [N] squeeze to and hold
+    contact_threshold: 0.3     # [N] RP-C7.6-ST trigger force
+    close_speed: 1.2           # [rad/s] finger closing ramp
+    palm_mode: auto            # closed | half | open | auto (from object_size)
+    object_size: 0.0           # [m] set by the caller for palm_mode auto; 0 = unknown
+    open_angles_rad: [0.0, 0.0, 0.0]
+    closed_angles_rad: [2.5, 2.5, 2.5]   # inside the driver's finger limits (max 2.6 rad)

@@ -28,6 +28,7 @@ setup(
         "console_scripts": [
             "hardware_sim = bricard_hand_driver.sim.hardware_sim:main",
             "driver_node = bricard_hand_driver.driver_node:main",
+            "grasp_node = bricard_hand_driver.grasp_node:main",
             "calibrate_fsr = bricard_hand_driver.sensor.calibrate:main",
         ],
     },

@@ -21,7 +21,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Empty, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from bricard_hand_kinematics.config import palm_from_params, palm_params
@@ -90,6 +90,7 @@ class DriverNode(LifecycleNode):
         self._metrics_pub = self.create_publisher(
             Float64MultiArray, names.PALM_METRICS, qos.STATE
         )
+        self._stop_event_pub = self.create_publisher(Empty, names.STOP_EVENT, qos.COMMAND)
         self._force_pubs = [
             self.create_publisher(WrenchStamped, topic, qos.STATE) for topic in names.FINGER_FORCES
         ]
@@ -281,6 +282,7 @@ class DriverNode(LifecycleNode):
             response.success, response.message = False, "the driver is not configured"
             return response
         self.io.stop()
+        self._stop_event_pub.publish(Empty())  # so the grasp controller stops its sequence
         response.success, response.message = True, "stopped: every servo holds its position"
         self.get_logger().info(response.message)
         return response

@@ -25,11 +25,13 @@ JOINT_STATES = "joint_states"  # sensor_msgs/JointState: rad, rad/s, N m
 FINGER_FORCES = ("finger_1/force", "finger_2/force", "finger_3/force")  # WrenchStamped, force.z [N]
 GRASP_STATE = "grasp/state"  # std_msgs/String, transient local
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
+STOP_EVENT = "stop_event"  # std_msgs/Empty: the driver's stop was called (addition)
 
 # Services
 GRASP = "grasp"  # std_srvs/Trigger
 RELEASE = "release"  # std_srvs/Trigger
-STOP = "stop"  # std_srvs/Trigger
+STOP = "stop"  # std_srvs/Trigger, served by the driver: every servo holds where it is
+GRASP_STOP = "grasp/stop"  # std_srvs/Trigger: stop the grasp sequence only (addition)
 TORQUE_ENABLE = "torque_enable"  # std_srvs/SetBool
 
 # Joints and servos

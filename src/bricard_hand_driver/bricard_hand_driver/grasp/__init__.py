@@ -1,0 +1,34 @@
+"""The grasp issue's pure core: parameters and the state machine (no rclpy, no I/O, no clock)."""
+
+from .machine import (
+    FingerInput,
+    GraspCommands,
+    GraspController,
+    GraspInputs,
+    GraspMachine,
+    GraspState,
+    initial_machine,
+    request_grasp,
+    request_release,
+    request_stop,
+    step,
+)
+from .params import PALM_MODES, PARAM_SPECS, GraspParams, ParamSpec
+
+__all__ = [
+    "PALM_MODES",
+    "PARAM_SPECS",
+    "FingerInput",
+    "GraspCommands",
+    "GraspController",
+    "GraspInputs",
+    "GraspMachine",
+    "GraspParams",
+    "GraspState",
+    "ParamSpec",
+    "initial_machine",
+    "request_grasp",
+    "request_release",
+    "request_stop",
+    "step",
+]

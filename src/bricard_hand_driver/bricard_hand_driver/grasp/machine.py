@@ -1,0 +1,844 @@
+"""The grasp state machine: an Enum of states and a pure step function.
+
+``step(machine, inputs, now) -> (machine, commands)`` never blocks, never reads a clock
+(``now`` is monotonic seconds from the caller) and does no I/O: entry actions (the palm mode,
+finger goals) come back as :class:`GraspCommands` for the node to publish.  Requests
+(:func:`request_grasp`, :func:`request_release`, :func:`request_stop`) change the state at
+once and their entry actions are returned by the next :func:`step`; a node calls ``step``
+right after a request so they go out without waiting for its next cycle.
+
+Every state is published for at least one step: a step executes at most one transition
+(a fault may pre-empt any other).  States, transitions, thresholds and the reasons behind
+them are documented in ``docs/grasp.md``.
+
+Finger angles are handled internally as an *advance* ``a`` from the open angle towards the
+closed one (``a = 0`` open, ``a = travel`` closed) so that either servo direction works;
+every goal leaves the machine through :func:`_goal_angle`, which clamps it to the finger's
+limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import Enum, StrEnum
+
+from .params import GraspParams
+
+__all__ = [
+    "ACTIVE_STATES",
+    "ERROR_BIT_NAMES",
+    "FingerInput",
+    "FingerMode",
+    "FingerTrack",
+    "GraspCommands",
+    "GraspController",
+    "GraspInputs",
+    "GraspMachine",
+    "GraspState",
+    "initial_machine",
+    "request_grasp",
+    "request_release",
+    "request_stop",
+    "step",
+]
+
+_MAX_DT_S = 0.1  # a step gap longer than this (a stalled node) is not integrated further
+_FINGERS = range(3)
+
+#: Feetech status byte bits (servo register 65 and every status packet's ERROR byte).
+ERROR_BIT_NAMES = {
+    0x01: "input voltage",
+    0x02: "angle sensor",
+    0x04: "overheat",
+    0x08: "over-current",
+    0x20: "overload",
+}
+
+
+class GraspState(StrEnum):
+    """States published on ``grasp/state`` (the value is the published string)."""
+
+    IDLE = "idle"
+    """No grasp; fingers wherever they were left (held, after a stop)."""
+    PRESHAPING = "preshaping"
+    """Palm mode commanded once, fingers opening; waits for open fingers and palm settle."""
+    CLOSING = "closing"
+    """Finger goals ramp towards closed until each finger touches or reaches its limit."""
+    SQUEEZING = "squeezing"
+    """Touching fingers ramp their force up to the target (no overshoot), then settle."""
+    HOLDING = "holding"
+    """Forces in band, goals still; watches for slip and loss."""
+    RELEASING = "releasing"
+    """Fingers commanded to their open angles."""
+    EMPTY = "empty"
+    """Closed limit reached with too few fingers touching: nothing to hold."""
+    LOST = "lost"
+    """Every finger's force vanished while squeezing or holding: the object is gone."""
+    FAULT = "fault"
+    """Stale sensor, silent servo, servo error bits or a phase timeout: fingers held still."""
+
+
+#: States in which the machine commands the fingers and therefore watches for faults.
+ACTIVE_STATES = frozenset(
+    {
+        GraspState.PRESHAPING,
+        GraspState.CLOSING,
+        GraspState.SQUEEZING,
+        GraspState.HOLDING,
+        GraspState.RELEASING,
+    }
+)
+_GRASP_ALLOWED_FROM = frozenset(
+    {GraspState.IDLE, GraspState.EMPTY, GraspState.LOST, GraspState.FAULT, GraspState.RELEASING}
+)
+
+
+class FingerMode(Enum):
+    """What one finger is doing inside the machine's state."""
+
+    IDLE = "idle"
+    APPROACH = "approach"  # closing ramp, looking for contact
+    CONTACT = "contact"  # touched; holding the contact angle, waiting for the others
+    LIMIT = "limit"  # reached its closed limit without touching
+    SQUEEZE = "squeeze"  # force loop active
+    SETTLED = "settled"  # force on target: goal kept still
+    CEILING = "ceiling"  # cannot advance any further (advance, load or travel ceiling)
+
+
+@dataclass(frozen=True, slots=True)
+class FingerInput:
+    """One finger's readings for this step.
+
+    ``force_fresh`` says whether ``force_n`` is a new sensor sample since the last step (the
+    contact count and the force loop only act on fresh samples).  ``angle_rad`` is the
+    servo's present position (None if it did not answer); ``load`` its present load as a
+    fraction of full torque (sign ignored); ``error_bits`` its status byte.
+    """
+
+    force_n: float
+    force_fresh: bool
+    angle_rad: float | None
+    load: float = 0.0
+    responding: bool = True
+    error_bits: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class GraspInputs:
+    """Everything the machine reads in one step: three fingers and the sensor stream age."""
+
+    fingers: tuple[FingerInput, FingerInput, FingerInput]
+    sensor_age_s: float
+
+    def __post_init__(self) -> None:
+        if len(self.fingers) != 3:
+            raise ValueError(f"GraspInputs needs three fingers, got {len(self.fingers)}")
+
+
+@dataclass(frozen=True, slots=True)
+class GraspCommands:
+    """What a step asks the node to do.
+
+    ``finger_goals`` are servo goal angles [rad], ``None`` meaning no new goal for that
+    finger; every angle lies inside the finger's [open, closed] range.  ``palm_mode`` is a
+    palm preset to command once, or None.  ``reason`` is set on the step that publishes a
+    transition.
+    """
+
+    finger_goals: tuple[float | None, float | None, float | None]
+    palm_mode: str | None
+    state: str
+    reason: str | None = None
+
+    @property
+    def has_goals(self) -> bool:
+        return any(g is not None for g in self.finger_goals)
+
+
+@dataclass(frozen=True, slots=True)
+class FingerTrack:
+    """The machine's memory of one finger."""
+
+    mode: FingerMode = FingerMode.IDLE
+    present_a: float | None = None  # last known present advance [rad]
+    goal_a: float | None = None  # last commanded advance [rad]
+    last_seen: float | None = None  # when the servo last answered [s]
+    force_n: float = 0.0  # last fresh force sample [N]
+    contact_count: int = 0
+    load_count: int = 0
+    contact_kind: str | None = None  # "force", "load" or "stall"
+    contact_a: float | None = None
+    had_force: bool = False  # force crossed the contact threshold during this grasp
+    stall_ref_a: float = 0.0
+    stall_ref_t: float = 0.0
+    setpoint_n: float = 0.0
+    k_est: float = 0.0  # N per rad of goal
+    k_ref_a: float | None = None
+    k_ref_f: float = 0.0
+    settle_count: int = 0
+    blocked_count: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class GraspMachine:
+    """The whole machine state (immutable; every step returns a new one)."""
+
+    state: GraspState
+    params: GraspParams
+    since: float
+    fingers: tuple[FingerTrack, FingerTrack, FingerTrack]
+    reason: str = ""
+    pending_entry: bool = False  # a request changed the state; its entry runs next step
+    hold_on_entry: bool = False  # idle entered by stop: hold the present positions
+    last_now: float | None = None
+    palm_mode: str = "open"
+    target_n: float = 0.0
+    resqueezes: int = 0
+    lost_since: float | None = None
+    fault_active: bool = False  # the fault condition was still present at the last step
+    fault_detail: str = ""  # what that condition was
+
+
+# -- helpers -----------------------------------------------------------------------------------
+def _advance(params: GraspParams, i: int, angle: float) -> float:
+    """Servo angle -> advance from open (not clamped)."""
+    return params.closing_signs[i] * (angle - params.open_angles_rad[i])
+
+
+def _goal_angle(params: GraspParams, i: int, a: float) -> float:
+    """Advance -> servo goal angle, clamped to the finger's [open, closed] range."""
+    a = min(max(a, 0.0), params.travels_rad[i])
+    angle = params.open_angles_rad[i] + params.closing_signs[i] * a
+    low = min(params.open_angles_rad[i], params.closed_angles_rad[i])
+    high = max(params.open_angles_rad[i], params.closed_angles_rad[i])
+    return min(max(angle, low), high)
+
+
+def _clamp_a(params: GraspParams, i: int, a: float) -> float:
+    return min(max(a, 0.0), params.travels_rad[i])
+
+
+def _finite(x: float | None) -> bool:
+    return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def _bits(bits: int) -> str:
+    names = [n for b, n in ERROR_BIT_NAMES.items() if bits & b]
+    other = bits & ~sum(ERROR_BIT_NAMES)
+    if other:
+        names.append(f"bits 0x{other:02X}")
+    return ", ".join(names)
+
+
+_NO_GOALS: tuple[None, None, None] = (None, None, None)
+Goals = list[float | None]
+
+
+def initial_machine(params: GraspParams | None = None, now: float = 0.0) -> GraspMachine:
+    """A machine in ``idle`` that has seen nothing yet."""
+    p = params if params is not None else GraspParams()
+    return GraspMachine(
+        state=GraspState.IDLE,
+        params=p,
+        since=now,
+        fingers=(FingerTrack(), FingerTrack(), FingerTrack()),
+        palm_mode=p.resolved_palm_mode(),
+        target_n=p.target_force_n,
+    )
+
+
+def _with_finger(m: GraspMachine, i: int, track: FingerTrack) -> GraspMachine:
+    fingers = list(m.fingers)
+    fingers[i] = track
+    return replace(m, fingers=(fingers[0], fingers[1], fingers[2]))
+
+
+def _set_fingers(m: GraspMachine, tracks: list[FingerTrack]) -> GraspMachine:
+    return replace(m, fingers=(tracks[0], tracks[1], tracks[2]))
+
+
+def _transition(m: GraspMachine, state: GraspState, now: float, reason: str) -> GraspMachine:
+    # lost_since survives holding <-> squeezing: a re-squeeze must not restart the loss timer
+    return replace(
+        m, state=state, since=now, reason=reason, pending_entry=False, hold_on_entry=False
+    )
+
+
+# -- requests ----------------------------------------------------------------------------------
+def request_grasp(
+    m: GraspMachine, now: float, params: GraspParams | None = None
+) -> tuple[GraspMachine, bool, str]:
+    """Start a grasp with ``params`` (default: the machine's); refused while one runs.
+
+    Accepted from idle, empty, lost, releasing (the preshape opens the fingers anyway) and
+    from fault once the fault condition has cleared.  The parameters are fixed for the
+    whole grasp.
+    """
+    p = params if params is not None else m.params
+    try:
+        p.validate()
+    except ValueError as exc:
+        return m, False, f"grasp refused: invalid parameters: {exc}"
+    if m.state not in _GRASP_ALLOWED_FROM:
+        return m, False, f"grasp refused: a grasp is already running (state {m.state.value})"
+    if m.state is GraspState.FAULT and m.fault_active:
+        return m, False, f"grasp refused: fault persists: {m.fault_detail}"
+    mode = p.resolved_palm_mode()
+    tracks = []
+    for i, f in enumerate(m.fingers):
+        present = f.present_a
+        if present is not None and p is not m.params:
+            # re-express the last known position against the new limits
+            old = m.params
+            angle = old.open_angles_rad[i] + old.closing_signs[i] * present
+            present = _advance(p, i, angle)
+        tracks.append(
+            FingerTrack(present_a=present, last_seen=now if f.last_seen is None else f.last_seen)
+        )
+    m2 = replace(
+        _transition(m, GraspState.PRESHAPING, now, f"grasp requested: palm {mode}"),
+        params=p,
+        palm_mode=mode,
+        target_n=p.target_force_n,
+        resqueezes=0,
+        fault_active=False,
+        pending_entry=True,
+    )
+    return _set_fingers(m2, tracks), True, f"grasp started: palm {mode}"
+
+
+def request_release(m: GraspMachine, now: float) -> tuple[GraspMachine, bool, str]:
+    """Open the fingers; refused only while a fault condition is still present."""
+    if m.state is GraspState.FAULT and m.fault_active:
+        return m, False, f"release refused: fault persists: {m.fault_detail}"
+    if m.state is GraspState.RELEASING:
+        return m, True, "already releasing"
+    tracks = [replace(f, last_seen=now if f.last_seen is None else f.last_seen) for f in m.fingers]
+    m2 = replace(
+        _transition(m, GraspState.RELEASING, now, f"release requested in {m.state.value}"),
+        pending_entry=True,
+        fault_active=False,
+    )
+    return _set_fingers(m2, tracks), True, "releasing"
+
+
+def request_stop(m: GraspMachine, now: float) -> tuple[GraspMachine, bool, str]:
+    """Stop all finger motion now: hold the present positions and go idle.
+
+    While a fault condition persists the machine stays in fault (the fingers are already
+    held there) so the fault is not hidden by the stop.
+    """
+    if m.state is GraspState.FAULT and m.fault_active:
+        return m, True, f"stopped; fault persists: {m.fault_detail}"
+    m2 = replace(
+        _transition(m, GraspState.IDLE, now, f"stop requested in {m.state.value}"),
+        pending_entry=True,
+        hold_on_entry=True,
+        fault_active=False,
+    )
+    return m2, True, f"stopped in {m.state.value}; fingers held"
+
+
+# -- observation and faults --------------------------------------------------------------------
+def _observe(m: GraspMachine, inputs: GraspInputs, now: float) -> GraspMachine:
+    tracks = []
+    for i, (f, x) in enumerate(zip(m.fingers, inputs.fingers, strict=True)):
+        present, seen = f.present_a, f.last_seen
+        if x.responding and _finite(x.angle_rad):
+            present = _advance(m.params, i, float(x.angle_rad))  # type: ignore[arg-type]
+            seen = now
+        force = f.force_n
+        if x.force_fresh and _finite(x.force_n):
+            force = float(x.force_n)
+        tracks.append(replace(f, present_a=present, last_seen=seen, force_n=force))
+    return _set_fingers(m, tracks)
+
+
+def _fault_reason(m: GraspMachine, inputs: GraspInputs, now: float, sensor: bool) -> str | None:
+    p = m.params
+    for i, (f, x) in enumerate(zip(m.fingers, inputs.fingers, strict=True)):
+        bits = int(x.error_bits) & p.error_mask
+        if bits:
+            return f"finger_{i + 1} servo error 0x{bits:02X} ({_bits(bits)})"
+        if f.last_seen is not None and now - f.last_seen > p.servo_timeout_s:
+            return (
+                f"finger_{i + 1} servo silent for {1000 * (now - f.last_seen):.0f} ms "
+                f"(limit {1000 * p.servo_timeout_s:.0f} ms)"
+            )
+    if sensor:
+        age = inputs.sensor_age_s
+        if not _finite(age) or age > p.sensor_timeout_s:
+            return (
+                f"fingertip sensor stream stale for {1000 * age:.0f} ms "
+                f"(limit {1000 * p.sensor_timeout_s:.0f} ms)"
+            )
+        for i, x in enumerate(inputs.fingers):
+            if x.force_fresh and not _finite(x.force_n):
+                return f"finger_{i + 1} force reading {x.force_n!r} is not a number"
+    return None
+
+
+def _hold_present(m: GraspMachine) -> Goals:
+    """Goals that hold every finger where it was last seen (never further)."""
+    return [
+        None if f.present_a is None else _goal_angle(m.params, i, f.present_a)
+        for i, f in enumerate(m.fingers)
+    ]
+
+
+def _freeze_goals(m: GraspMachine) -> GraspMachine:
+    tracks = [
+        replace(f, goal_a=None if f.present_a is None else _clamp_a(m.params, i, f.present_a))
+        for i, f in enumerate(m.fingers)
+    ]
+    return _set_fingers(m, tracks)
+
+
+# -- entry actions -----------------------------------------------------------------------------
+def _enter(m: GraspMachine, now: float) -> tuple[GraspMachine, Goals, str | None]:
+    """Entry actions of ``m.state`` (already set): returns goals and a palm command."""
+    p = m.params
+    goals: Goals = [None, None, None]
+    palm: str | None = None
+    s = m.state
+    if s is GraspState.PRESHAPING:
+        palm = m.palm_mode
+        goals = [_goal_angle(p, i, 0.0) for i in _FINGERS]
+        tracks = [replace(f, mode=FingerMode.IDLE, goal_a=0.0) for f in m.fingers]
+        m = _set_fingers(m, tracks)
+    elif s is GraspState.CLOSING:
+        tracks = []
+        for i, f in enumerate(m.fingers):
+            start = _clamp_a(p, i, f.present_a if f.present_a is not None else 0.0)
+            tracks.append(
+                replace(
+                    f, mode=FingerMode.APPROACH, goal_a=start, contact_count=0, load_count=0,
+                    contact_kind=None, contact_a=None, had_force=False, stall_ref_a=start,
+                    stall_ref_t=now,
+                )
+            )
+            goals[i] = _goal_angle(p, i, start)
+        m = replace(_set_fingers(m, tracks), lost_since=None)
+    elif s is GraspState.SQUEEZING:
+        tracks = []
+        for f in m.fingers:
+            if f.mode in (FingerMode.CONTACT, FingerMode.SETTLED, FingerMode.SQUEEZE):
+                f = replace(
+                    f, mode=FingerMode.SQUEEZE, setpoint_n=max(min(f.force_n, m.target_n), 0.0),
+                    k_est=f.k_est or p.contact_stiffness_n_per_rad, k_ref_a=f.present_a,
+                    k_ref_f=f.force_n, settle_count=0, blocked_count=0,
+                )
+            tracks.append(f)
+        m = _set_fingers(m, tracks)
+    elif s is GraspState.RELEASING:
+        goals = [_goal_angle(p, i, 0.0) for i in _FINGERS]
+        tracks = [replace(f, mode=FingerMode.IDLE, goal_a=0.0) for f in m.fingers]
+        m = _set_fingers(m, tracks)
+    elif s in (GraspState.FAULT, GraspState.LOST) or (s is GraspState.IDLE and m.hold_on_entry):
+        goals = _hold_present(m)
+        m = _freeze_goals(m)
+        tracks = [replace(f, mode=FingerMode.IDLE) for f in m.fingers]
+        m = _set_fingers(m, tracks)
+    return m, goals, palm
+
+
+def _go(
+    m: GraspMachine, state: GraspState, now: float, reason: str
+) -> tuple[GraspMachine, Goals, str | None]:
+    """Transition inside a step and run the new state's entry actions."""
+    return _enter(_transition(m, state, now, reason), now)
+
+
+# -- phases ------------------------------------------------------------------------------------
+Phase = tuple[GraspMachine, Goals, str | None, bool]  # machine, goals, palm cmd, transitioned
+
+
+def _preshaping(m: GraspMachine, now: float) -> Phase:
+    p = m.params
+    not_open = [
+        i for i, f in enumerate(m.fingers)
+        if f.present_a is None or f.present_a > p.open_tolerance_rad
+    ]
+    elapsed = now - m.since
+    if not not_open and elapsed >= p.palm_settle_s:
+        return (*_go(m, GraspState.CLOSING, now, "fingers open, palm settled"), True)
+    if elapsed > p.preshape_timeout_s:
+        names = ", ".join(f"finger_{i + 1}" for i in not_open) or "palm"
+        return (
+            *_go(m, GraspState.FAULT, now, f"preshape timeout: {names} not open after "
+                 f"{p.preshape_timeout_s:g} s"),
+            True,
+        )
+    return m, [None, None, None], None, False
+
+
+def _closing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Phase:
+    p = m.params
+    goals: Goals = [None, None, None]
+    tracks = list(m.fingers)
+    for i, f in enumerate(m.fingers):
+        if f.mode is not FingerMode.APPROACH or f.present_a is None:
+            continue
+        x = inputs.fingers[i]
+        a = f.present_a
+        travel = p.travels_rad[i]
+        count = f.contact_count
+        if x.force_fresh:
+            count = count + 1 if f.force_n >= p.contact_threshold_n else 0
+        load_count = f.load_count + 1 if abs(x.load) >= p.contact_load_threshold else 0
+        stall_ref_a, stall_ref_t = f.stall_ref_a, f.stall_ref_t
+        if abs(a - stall_ref_a) > p.stall_tolerance_rad:
+            stall_ref_a, stall_ref_t = a, now
+        goal = f.goal_a if f.goal_a is not None else a
+        stalled = goal - a > p.stall_tolerance_rad and now - stall_ref_t >= p.stall_time_s
+        kind = None
+        if count >= p.contact_samples:
+            kind = "force"
+        elif a >= travel - p.limit_tolerance_rad:
+            kind = "limit"
+        elif load_count >= p.contact_samples:
+            kind = "load"
+        elif stalled:
+            kind = "stall"
+        if kind == "limit":
+            hold = _clamp_a(p, i, a)
+            tracks[i] = replace(f, mode=FingerMode.LIMIT, goal_a=hold, contact_count=count)
+            goals[i] = _goal_angle(p, i, hold)
+        elif kind is not None:
+            hold = _clamp_a(p, i, a)  # stop at the contact angle (no pushing on)
+            tracks[i] = replace(
+                f, mode=FingerMode.CONTACT, goal_a=hold, contact_a=hold, contact_kind=kind,
+                contact_count=count, load_count=load_count, had_force=kind == "force",
+            )
+            goals[i] = _goal_angle(p, i, hold)
+        elif count > 0:
+            # a first sample over the threshold: stop where the finger is while the next
+            # samples confirm it, so the confirmation delay does not push into the object
+            new_goal = min(goal, _clamp_a(p, i, a))
+            tracks[i] = replace(
+                f, goal_a=new_goal, contact_count=count, load_count=load_count,
+                stall_ref_a=a, stall_ref_t=now,
+            )
+            if new_goal != goal:
+                goals[i] = _goal_angle(p, i, new_goal)
+        else:
+            # ramp on, but never more than max_goal_lead_rad ahead of the finger (a slow or
+            # blocked servo must not wind the goal up) and never backwards
+            new_goal = max(
+                goal, min(goal + p.closing_speed_rad_s * dt, travel, a + p.max_goal_lead_rad)
+            )
+            tracks[i] = replace(
+                f, goal_a=new_goal, contact_count=count, load_count=load_count,
+                stall_ref_a=stall_ref_a, stall_ref_t=stall_ref_t,
+            )
+            if new_goal != goal:
+                goals[i] = _goal_angle(p, i, new_goal)
+    m = _set_fingers(m, tracks)
+    modes = [f.mode for f in m.fingers]
+    if all(md in (FingerMode.CONTACT, FingerMode.LIMIT) for md in modes):
+        touching = [i for i, md in enumerate(modes) if md is FingerMode.CONTACT]
+        if len(touching) >= p.min_contact_fingers:
+            kinds = ", ".join(
+                f"finger_{i + 1}: {m.fingers[i].contact_kind}" for i in touching
+            )
+            m2, entry_goals, palm = _go(m, GraspState.SQUEEZING, now, f"contact ({kinds})")
+            return m2, _merge(goals, entry_goals), palm, True
+        reason = (
+            "closed limit reached with no contact"
+            if not touching
+            else f"closed limit reached with only {len(touching)} finger(s) touching "
+            f"(min_contact_fingers={p.min_contact_fingers})"
+        )
+        m2, entry_goals, palm = _go(m, GraspState.EMPTY, now, reason)
+        return m2, _merge(goals, entry_goals), palm, True
+    if now - m.since > p.closing_timeout_s:
+        moving = ", ".join(
+            f"finger_{i + 1}" for i, md in enumerate(modes) if md is FingerMode.APPROACH
+        )
+        m2, entry_goals, palm = _go(
+            m, GraspState.FAULT, now,
+            f"closing timeout: {moving} neither touched nor reached the closed limit in "
+            f"{p.closing_timeout_s:g} s",
+        )
+        return m2, _merge(goals, entry_goals), palm, True
+    return m, goals, None, False
+
+
+def _merge(first: Goals, second: Goals) -> Goals:
+    return [b if b is not None else a for a, b in zip(first, second, strict=True)]
+
+
+def _can_advance(p: GraspParams, i: int, f: FingerTrack, load: float) -> bool:
+    ceiling = _advance_ceiling(p, i, f)
+    return (f.goal_a or 0.0) < ceiling - 1e-9 and abs(load) < p.max_load
+
+
+def _advance_ceiling(p: GraspParams, i: int, f: FingerTrack) -> float:
+    contact = f.contact_a if f.contact_a is not None else 0.0
+    return min(p.travels_rad[i], contact + p.max_squeeze_advance_rad)
+
+
+def _regulate(
+    p: GraspParams, i: int, f: FingerTrack, x: FingerInput, target: float
+) -> tuple[FingerTrack, float | None]:
+    """One force-loop update on a fresh sample: returns the track and a new goal (or None).
+
+    The goal moves by ``gain * error / stiffness`` (an integral action on the goal, so the
+    servo's own compliance does not leave a steady error), capped per sample, smaller near
+    the target, never further than ``max_goal_lead_rad`` ahead of the present angle and never
+    beyond the advance, travel or load ceilings.
+    """
+    force = f.force_n
+    a = f.present_a if f.present_a is not None else (f.goal_a or 0.0)
+    goal = f.goal_a if f.goal_a is not None else a
+    k = f.k_est or p.contact_stiffness_n_per_rad
+    # Refresh the stiffness estimate from force change over position change.
+    k_ref_a, k_ref_f = f.k_ref_a, f.k_ref_f
+    if k_ref_a is None:
+        k_ref_a, k_ref_f = a, force
+    elif abs(a - k_ref_a) >= 0.01:
+        measured = (force - k_ref_f) / (a - k_ref_a)
+        if measured > 0:
+            k0 = p.contact_stiffness_n_per_rad
+            k = min(max(0.5 * k + 0.5 * measured, k0 / 20.0), k0 * 20.0)
+        k_ref_a, k_ref_f = a, force
+    error = f.setpoint_n - force
+    cap = p.max_goal_step_rad
+    if abs(target - force) <= p.slow_band_fraction * target:
+        cap *= p.slow_step_factor
+    delta = min(max(p.force_gain * error / k, -cap), cap)
+    blocked = False
+    new_goal = goal + delta
+    if delta > 0:
+        limit = min(_advance_ceiling(p, i, f), a + p.max_goal_lead_rad)
+        if abs(x.load) >= p.max_load:
+            limit = min(limit, goal)
+        if new_goal > limit:
+            new_goal = max(limit, min(goal, new_goal))
+            blocked = True
+    new_goal = _clamp_a(p, i, new_goal)
+    on_target = abs(force - target) <= p.hold_tolerance_n and f.setpoint_n >= target
+    settle = f.settle_count + 1 if on_target else 0
+    short = force < target - p.hold_tolerance_n
+    blocked_count = f.blocked_count + 1 if blocked and short else 0
+    mode = f.mode
+    if settle >= p.settle_samples:
+        mode = FingerMode.SETTLED
+    elif blocked_count >= p.settle_samples:
+        mode = FingerMode.CEILING
+    track = replace(
+        f, mode=mode, goal_a=new_goal, k_est=k, k_ref_a=k_ref_a, k_ref_f=k_ref_f,
+        settle_count=settle, blocked_count=blocked_count,
+    )
+    return track, (new_goal if abs(new_goal - goal) > 1e-12 else None)
+
+
+def _lost_check(m: GraspMachine, now: float) -> tuple[GraspMachine, bool]:
+    """True when every finger's force has been gone for ``lost_time_s``."""
+    p = m.params
+    if not any(f.had_force for f in m.fingers):
+        return m, False  # contact was by load/stall only: force says nothing about loss
+    if all(f.force_n < p.lost_force_n for f in m.fingers):
+        since = m.lost_since if m.lost_since is not None else now
+        m = replace(m, lost_since=since)
+        return m, now - since >= p.lost_time_s
+    return replace(m, lost_since=None), False
+
+
+def _forces(m: GraspMachine) -> str:
+    return "/".join(f"{f.force_n:.2f}" for f in m.fingers)
+
+
+def _squeezing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Phase:
+    p = m.params
+    goals: Goals = [None, None, None]
+    tracks = list(m.fingers)
+    for i, f in enumerate(m.fingers):
+        x = inputs.fingers[i]
+        if f.force_n >= p.contact_threshold_n and not f.had_force:
+            f = replace(f, had_force=True)
+        if f.mode is FingerMode.SQUEEZE:
+            f = replace(f, setpoint_n=min(m.target_n, f.setpoint_n + p.force_ramp_n_s * dt))
+            if x.force_fresh:
+                f, goal = _regulate(p, i, f, x, m.target_n)
+                if goal is not None:
+                    goals[i] = _goal_angle(p, i, goal)
+        elif (
+            f.mode in (FingerMode.SETTLED, FingerMode.CEILING)
+            and x.force_fresh
+            and abs(f.force_n - m.target_n) > p.hold_band_n
+            and (f.mode is FingerMode.SETTLED or f.force_n > m.target_n)
+        ):
+            # waiting for the others: act again only outside the band (hysteresis)
+            f = replace(
+                f, mode=FingerMode.SQUEEZE, settle_count=0, blocked_count=0,
+                setpoint_n=m.target_n,
+            )
+        tracks[i] = f
+    m = _set_fingers(m, tracks)
+    m, lost = _lost_check(m, now)
+    if lost:
+        m2, entry_goals, palm = _go(
+            m, GraspState.LOST, now, f"object lost while squeezing (forces {_forces(m)} N)"
+        )
+        return m2, _merge(goals, entry_goals), palm, True
+    squeezing = [f for f in m.fingers if f.mode is FingerMode.SQUEEZE]
+    if not squeezing:
+        ceil = [i + 1 for i, f in enumerate(m.fingers) if f.mode is FingerMode.CEILING]
+        note = f"; finger(s) {ceil} at their ceiling" if ceil else ""
+        m2, entry_goals, palm = _go(
+            m, GraspState.HOLDING, now,
+            f"holding at {_forces(m)} N (target {m.target_n:.2f} N){note}",
+        )
+        return m2, _merge(goals, entry_goals), palm, True
+    if now - m.since > p.squeeze_timeout_s:
+        m2, entry_goals, palm = _go(
+            m, GraspState.HOLDING, now,
+            f"squeeze timeout after {p.squeeze_timeout_s:g} s: holding at {_forces(m)} N "
+            f"(target {m.target_n:.2f} N)",
+        )
+        tracks = [
+            replace(f, mode=FingerMode.SETTLED) if f.mode is FingerMode.SQUEEZE else f
+            for f in m2.fingers
+        ]
+        return _set_fingers(m2, tracks), _merge(goals, entry_goals), palm, True
+    return m, goals, None, False
+
+
+def _holding(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Phase:
+    p = m.params
+    goals: Goals = [None, None, None]
+    tracks = list(m.fingers)
+    slipping: list[int] = []
+    for i, f in enumerate(m.fingers):
+        x = inputs.fingers[i]
+        if f.mode not in (FingerMode.SETTLED, FingerMode.CEILING, FingerMode.SQUEEZE):
+            continue
+        if not x.force_fresh:
+            continue
+        if f.mode is FingerMode.SQUEEZE:
+            # easing back after an over-force; settles again inside the tolerance
+            f, goal = _regulate(p, i, replace(f, setpoint_n=m.target_n), x, m.target_n)
+            if goal is not None:
+                goals[i] = _goal_angle(p, i, goal)
+        elif f.force_n > m.target_n + p.hold_band_n:
+            f = replace(f, mode=FingerMode.SQUEEZE, settle_count=0, blocked_count=0)
+        elif f.force_n < m.target_n - p.hold_band_n and _can_advance(p, i, f, x.load):
+            slipping.append(i)
+        tracks[i] = f
+    m = _set_fingers(m, tracks)
+    m, lost = _lost_check(m, now)
+    if lost:
+        m2, entry_goals, palm = _go(
+            m, GraspState.LOST, now, f"object lost while holding (forces {_forces(m)} N)"
+        )
+        return m2, _merge(goals, entry_goals), palm, True
+    if slipping:
+        new_target = min(m.target_n * p.slip_target_gain, p.max_force_n)
+        names = ", ".join(f"finger_{i + 1}" for i in slipping)
+        m = replace(m, target_n=new_target, resqueezes=m.resqueezes + 1)
+        m2, entry_goals, palm = _go(
+            m, GraspState.SQUEEZING, now,
+            f"slip on {names} (forces {_forces(m)} N): re-squeeze to {new_target:.2f} N",
+        )
+        return m2, _merge(goals, entry_goals), palm, True
+    if p.hold_timeout_s > 0 and now - m.since > p.hold_timeout_s:
+        m2, entry_goals, palm = _go(
+            m, GraspState.RELEASING, now, f"hold timeout after {p.hold_timeout_s:g} s"
+        )
+        return m2, _merge(goals, entry_goals), palm, True
+    return m, goals, None, False
+
+
+def _releasing(m: GraspMachine, now: float) -> Phase:
+    p = m.params
+    if all(f.present_a is not None and f.present_a <= p.open_tolerance_rad for f in m.fingers):
+        return (*_go(m, GraspState.IDLE, now, "released: fingers open"), True)
+    if now - m.since > p.release_timeout_s:
+        return (
+            *_go(m, GraspState.IDLE, now, f"release timeout after {p.release_timeout_s:g} s: "
+                 "fingers not fully open"),
+            True,
+        )
+    return m, [None, None, None], None, False
+
+
+# -- the step ----------------------------------------------------------------------------------
+def step(m: GraspMachine, inputs: GraspInputs, now: float) -> tuple[GraspMachine, GraspCommands]:
+    """Advance the machine to ``now`` with this step's ``inputs``."""
+    dt = 0.0 if m.last_now is None else min(max(now - m.last_now, 0.0), _MAX_DT_S)
+    m = replace(_observe(m, inputs, now), last_now=now)
+    goals: Goals = [None, None, None]
+    palm: str | None = None
+    announce = m.pending_entry
+    if m.state in ACTIVE_STATES:
+        fault = _fault_reason(m, inputs, now, sensor=m.state is not GraspState.RELEASING)
+        if fault is not None:
+            m, goals, palm = _go(m, GraspState.FAULT, now, fault)
+            m = replace(m, fault_active=True, fault_detail=fault)
+            return m, _commands(m, goals, palm, True)
+    elif m.state is GraspState.FAULT:
+        detail = _fault_reason(m, inputs, now, sensor=True)
+        m = replace(m, fault_active=detail is not None, fault_detail=detail or "")
+    if m.pending_entry:
+        m, goals, palm = _enter(replace(m, pending_entry=False), now)
+        return m, _commands(m, goals, palm, announce)
+    changed = False
+    if m.state is GraspState.PRESHAPING:
+        m, goals, palm, changed = _preshaping(m, now)
+    elif m.state is GraspState.CLOSING:
+        m, goals, palm, changed = _closing(m, inputs, now, dt)
+    elif m.state is GraspState.SQUEEZING:
+        m, goals, palm, changed = _squeezing(m, inputs, now, dt)
+    elif m.state is GraspState.HOLDING:
+        m, goals, palm, changed = _holding(m, inputs, now, dt)
+    elif m.state is GraspState.RELEASING:
+        m, goals, palm, changed = _releasing(m, now)
+    return m, _commands(m, goals, palm, changed)
+
+
+def _commands(m: GraspMachine, goals: Goals, palm: str | None, announce: bool) -> GraspCommands:
+    return GraspCommands(
+        finger_goals=(goals[0], goals[1], goals[2]),
+        palm_mode=palm,
+        state=m.state.value,
+        reason=m.reason if announce else None,
+    )
+
+
+# -- the node's convenience wrapper ------------------------------------------------------------
+class GraspController:
+    """Holds the machine for the node: requests and steps, nothing else.
+
+    ``params`` are the node's current parameters, used by the next :meth:`request_grasp`
+    that does not pass its own; a running grasp keeps the parameters it started with.
+    """
+
+    def __init__(self, params: GraspParams | None = None, now: float = 0.0) -> None:
+        self.params = params if params is not None else GraspParams()
+        self._m = initial_machine(self.params, now)
+
+    @property
+    def machine(self) -> GraspMachine:
+        return self._m
+
+    @property
+    def state(self) -> GraspState:
+        return self._m.state
+
+    def request_grasp(self, now: float, params: GraspParams | None = None) -> tuple[bool, str]:
+        self._m, ok, message = request_grasp(self._m, now, params or self.params)
+        return ok, message
+
+    def request_release(self, now: float) -> tuple[bool, str]:
+        self._m, ok, message = request_release(self._m, now)
+        return ok, message
+
+    def request_stop(self, now: float) -> tuple[bool, str]:
+        self._m, ok, message = request_stop(self._m, now)
+        return ok, message
+
+    def step(self, inputs: GraspInputs, now: float) -> GraspCommands:
+        self._m, commands = step(self._m, inputs, now)
+        return commands

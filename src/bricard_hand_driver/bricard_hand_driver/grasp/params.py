@@ -1,0 +1,306 @@
+"""Grasp parameters: one frozen record, every field with a range, validated on construction.
+
+The ``grasp_controller`` node declares one ROS parameter per field (:data:`PARAM_SPECS` gives
+the range, unit and description for its descriptors) and validates a requested change by
+building a new :class:`GraspParams` in its on-set-parameters hook: a bad value is refused with
+the :class:`ValueError` message, which names the field, the value and the allowed range.
+
+Angles are servo goal angles [rad] as the driver publishes them; ``open_angles_rad`` and
+``closed_angles_rad`` are per finger, and closing moves from the open towards the closed angle
+whichever way round they are (see ``docs/grasp.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+__all__ = ["PALM_MODES", "PARAM_SPECS", "GraspParams", "ParamSpec"]
+
+#: Palm modes a grasp may ask for; ``auto`` picks one from ``object_size_m``.
+PALM_MODES = ("closed", "half", "open", "auto")
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """Range and meaning of one grasp parameter (for validation and ROS descriptors)."""
+
+    name: str
+    low: float
+    high: float
+    unit: str
+    description: str
+    integer: bool = False
+
+
+_TAU = 2.0 * math.pi
+
+PARAM_SPECS: dict[str, ParamSpec] = {
+    s.name: s
+    for s in (
+        ParamSpec("open_angles_rad", -_TAU, _TAU, "rad", "servo angle of each open finger"),
+        ParamSpec("closed_angles_rad", -_TAU, _TAU, "rad",
+                  "servo angle of each fully closed finger (the closed limit)"),
+        ParamSpec("target_force_n", 0.2, 15.0, "N", "fingertip force to squeeze to and hold"),
+        ParamSpec("max_force_n", 0.5, 20.0, "N",
+                  "ceiling of the force target when slips raise it"),
+        ParamSpec("contact_threshold_n", 0.05, 5.0, "N",
+                  "calibrated force that counts as contact (RP-C7.6-ST triggers at 0.29 N)"),
+        ParamSpec("contact_samples", 1, 50, "samples",
+                  "consecutive fresh samples above the threshold that confirm contact",
+                  integer=True),
+        ParamSpec("contact_load_threshold", 0.05, 1.0, "fraction",
+                  "servo load (fraction of full torque) that counts as contact (backup)"),
+        ParamSpec("stall_time_s", 0.02, 5.0, "s",
+                  "a commanded finger not advancing this long counts as contact (backup)"),
+        ParamSpec("stall_tolerance_rad", 0.0005, 0.2, "rad",
+                  "movement smaller than this counts as not advancing"),
+        ParamSpec("closing_speed_rad_s", 0.05, 10.0, "rad/s",
+                  "speed of the closing ramp of the finger goals"),
+        ParamSpec("force_ramp_n_s", 0.1, 100.0, "N/s",
+                  "rate at which the force setpoint rises from contact to the target"),
+        ParamSpec("force_gain", 0.01, 1.0, "",
+                  "fraction of the force error corrected per fresh sample"),
+        ParamSpec("contact_stiffness_n_per_rad", 1.0, 1.0e5, "N/rad",
+                  "initial estimate of fingertip force per goal radian after contact"),
+        ParamSpec("max_goal_step_rad", 0.0005, 0.2, "rad",
+                  "largest goal change per fresh sample while squeezing"),
+        ParamSpec("slow_band_fraction", 0.0, 1.0, "",
+                  "within this fraction of the target the goal step is reduced"),
+        ParamSpec("slow_step_factor", 0.05, 1.0, "",
+                  "factor on the goal step inside the slow band"),
+        ParamSpec("max_goal_lead_rad", 0.005, 1.0, "rad",
+                  "how far a goal may run ahead of the present angle (anti wind-up)"),
+        ParamSpec("hold_tolerance_n", 0.01, 5.0, "N",
+                  "force error inside which a finger counts as on target"),
+        ParamSpec("hold_band_n", 0.02, 10.0, "N",
+                  "force error beyond which a holding finger acts again (hysteresis)"),
+        ParamSpec("settle_samples", 1, 100, "samples",
+                  "consecutive on-target samples before a finger counts as settled",
+                  integer=True),
+        ParamSpec("max_squeeze_advance_rad", 0.01, 3.0, "rad",
+                  "ceiling on the goal advance beyond the contact angle"),
+        ParamSpec("max_load", 0.05, 1.0, "fraction",
+                  "servo load above which the goals no longer advance"),
+        ParamSpec("slip_target_gain", 1.0, 2.0, "",
+                  "factor on the force target at each re-squeeze after a slip"),
+        ParamSpec("lost_force_n", 0.0, 5.0, "N",
+                  "every finger below this force counts as the object gone"),
+        ParamSpec("lost_time_s", 0.0, 5.0, "s", "how long the forces must stay gone"),
+        ParamSpec("min_contact_fingers", 1, 3, "fingers",
+                  "fingers that must touch for a grasp; fewer ends in empty", integer=True),
+        ParamSpec("open_tolerance_rad", 0.001, 0.5, "rad",
+                  "a finger this close to its open angle counts as open"),
+        ParamSpec("limit_tolerance_rad", 0.001, 0.5, "rad",
+                  "a finger this close to its closed angle counts at the closed limit"),
+        ParamSpec("object_size_m", 0.0, 0.5, "m",
+                  "size of the object to grasp, for palm_mode auto (0 = unknown)"),
+        ParamSpec("auto_closed_max_size_m", 0.0, 0.5, "m",
+                  "auto palm: objects up to this size use the closed palm"),
+        ParamSpec("auto_half_max_size_m", 0.0, 0.5, "m",
+                  "auto palm: objects up to this size use the half palm, larger ones open"),
+        ParamSpec("palm_settle_s", 0.0, 10.0, "s", "time the palm needs to reach its mode"),
+        ParamSpec("preshape_timeout_s", 0.1, 60.0, "s", "preshaping longer than this: fault"),
+        ParamSpec("closing_timeout_s", 0.1, 120.0, "s", "closing longer than this: fault"),
+        ParamSpec("squeeze_timeout_s", 0.1, 60.0, "s",
+                  "squeezing longer than this: hold at the forces reached"),
+        ParamSpec("hold_timeout_s", 0.0, 86400.0, "s",
+                  "holding longer than this: release (0 = hold until told)"),
+        ParamSpec("release_timeout_s", 0.1, 60.0, "s",
+                  "releasing longer than this: idle even if not fully open"),
+        ParamSpec("sensor_timeout_s", 0.005, 5.0, "s",
+                  "fingertip sensor stream older than this: fault"),
+        ParamSpec("servo_timeout_s", 0.005, 5.0, "s",
+                  "a finger servo silent longer than this: fault"),
+        ParamSpec("error_mask", 0, 255, "bits",
+                  "servo status bits that cause a fault (Feetech error byte)", integer=True),
+    )
+}
+
+_VECTOR_FIELDS = ("open_angles_rad", "closed_angles_rad")
+
+
+def _check_number(spec: ParamSpec, value: object, label: str) -> None:
+    unit = f" {spec.unit}" if spec.unit else ""
+    allowed = f"the allowed range [{spec.low:g}, {spec.high:g}]{unit}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{label}={value!r} must be a number in {allowed}")
+    if spec.integer and not isinstance(value, int):
+        raise ValueError(f"{label}={value!r} must be an integer in {allowed}")
+    if not (math.isfinite(value) and spec.low <= value <= spec.high):
+        raise ValueError(f"{label}={value!r} is outside {allowed}")
+
+
+@dataclass(frozen=True, slots=True)
+class GraspParams:
+    """Everything a grasp needs to know; see :data:`PARAM_SPECS` for ranges and meanings."""
+
+    open_angles_rad: Vec3 = (0.0, 0.0, 0.0)
+    closed_angles_rad: Vec3 = (2.6, 2.6, 2.6)
+    target_force_n: float = 2.0
+    max_force_n: float = 5.0
+    contact_threshold_n: float = 0.3
+    contact_samples: int = 3
+    contact_load_threshold: float = 0.4
+    stall_time_s: float = 0.3
+    stall_tolerance_rad: float = 0.01
+    closing_speed_rad_s: float = 1.2
+    force_ramp_n_s: float = 4.0
+    force_gain: float = 0.3
+    contact_stiffness_n_per_rad: float = 40.0
+    max_goal_step_rad: float = 0.02
+    slow_band_fraction: float = 0.25
+    slow_step_factor: float = 0.3
+    max_goal_lead_rad: float = 0.15
+    hold_tolerance_n: float = 0.15
+    hold_band_n: float = 0.5
+    settle_samples: int = 3
+    max_squeeze_advance_rad: float = 0.6
+    max_load: float = 0.7
+    slip_target_gain: float = 1.2
+    lost_force_n: float = 0.1
+    lost_time_s: float = 0.1
+    min_contact_fingers: int = 2
+    open_tolerance_rad: float = 0.05
+    limit_tolerance_rad: float = 0.03
+    palm_mode: str = "auto"
+    object_size_m: float = 0.0
+    auto_closed_max_size_m: float = 0.07
+    auto_half_max_size_m: float = 0.14
+    palm_settle_s: float = 0.5
+    preshape_timeout_s: float = 3.0
+    closing_timeout_s: float = 5.0
+    squeeze_timeout_s: float = 3.0
+    hold_timeout_s: float = 0.0
+    release_timeout_s: float = 2.0
+    sensor_timeout_s: float = 0.1
+    servo_timeout_s: float = 0.1
+    error_mask: int = 0xFF
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field, the value and the allowed range."""
+        for name, spec in PARAM_SPECS.items():
+            value = getattr(self, name)
+            if name in _VECTOR_FIELDS:
+                if not isinstance(value, tuple) or len(value) != 3:
+                    raise ValueError(f"{name}={value!r} must be three angles, one per finger")
+                for i, v in enumerate(value):
+                    _check_number(spec, v, f"{name}[{i}]")
+            else:
+                _check_number(spec, value, name)
+        if self.palm_mode not in PALM_MODES:
+            raise ValueError(f"palm_mode={self.palm_mode!r} must be one of {', '.join(PALM_MODES)}")
+        for i, (o, c) in enumerate(zip(self.open_angles_rad, self.closed_angles_rad, strict=True)):
+            if abs(c - o) < 0.1:
+                raise ValueError(
+                    f"closed_angles_rad[{i}]={c!r} must be at least 0.1 rad away from "
+                    f"open_angles_rad[{i}]={o!r}"
+                )
+        self._cross_checks()
+
+    def _cross_checks(self) -> None:
+        def need(ok: bool, message: str) -> None:
+            if not ok:
+                raise ValueError(message)
+
+        need(
+            self.contact_threshold_n < self.target_force_n,
+            f"contact_threshold_n={self.contact_threshold_n!r} must be below "
+            f"target_force_n={self.target_force_n!r}",
+        )
+        need(
+            self.target_force_n <= self.max_force_n,
+            f"max_force_n={self.max_force_n!r} must be at least "
+            f"target_force_n={self.target_force_n!r}",
+        )
+        need(
+            self.lost_force_n < self.contact_threshold_n,
+            f"lost_force_n={self.lost_force_n!r} must be below "
+            f"contact_threshold_n={self.contact_threshold_n!r}",
+        )
+        need(
+            self.hold_tolerance_n < self.hold_band_n,
+            f"hold_band_n={self.hold_band_n!r} must exceed "
+            f"hold_tolerance_n={self.hold_tolerance_n!r} (the hysteresis)",
+        )
+        need(
+            self.auto_closed_max_size_m <= self.auto_half_max_size_m,
+            f"auto_half_max_size_m={self.auto_half_max_size_m!r} must be at least "
+            f"auto_closed_max_size_m={self.auto_closed_max_size_m!r}",
+        )
+        need(
+            self.palm_settle_s < self.preshape_timeout_s,
+            f"preshape_timeout_s={self.preshape_timeout_s!r} must exceed "
+            f"palm_settle_s={self.palm_settle_s!r}",
+        )
+        travel = max(self.travels_rad)
+        needed = travel / self.closing_speed_rad_s + self.stall_time_s
+        need(
+            self.closing_timeout_s > needed,
+            f"closing_timeout_s={self.closing_timeout_s!r} must exceed {needed:.3g} s, the time "
+            f"the closing ramp needs for {travel:.3g} rad at "
+            f"closing_speed_rad_s={self.closing_speed_rad_s!r} plus stall_time_s",
+        )
+
+    # -- derived ---------------------------------------------------------------------------
+    @property
+    def travels_rad(self) -> Vec3:
+        """Distance from open to closed of each finger [rad] (always positive)."""
+        o, c = self.open_angles_rad, self.closed_angles_rad
+        return (abs(c[0] - o[0]), abs(c[1] - o[1]), abs(c[2] - o[2]))
+
+    @property
+    def closing_signs(self) -> tuple[int, int, int]:
+        """+1 where closing increases the servo angle, -1 where it decreases it."""
+        o, c = self.open_angles_rad, self.closed_angles_rad
+        return tuple(1 if c[i] > o[i] else -1 for i in range(3))  # type: ignore[return-value]
+
+    def resolved_palm_mode(self) -> str:
+        """The palm mode to command: ``palm_mode``, or for ``auto`` one chosen by size.
+
+        An unknown size (0) picks ``open``, the largest envelope.
+        """
+        if self.palm_mode != "auto":
+            return self.palm_mode
+        size = self.object_size_m
+        if size <= 0.0:
+            return "open"
+        if size <= self.auto_closed_max_size_m:
+            return "closed"
+        if size <= self.auto_half_max_size_m:
+            return "half"
+        return "open"
+
+    # -- construction helpers --------------------------------------------------------------
+    def with_changes(self, **changes: Any) -> GraspParams:
+        """A copy with ``changes`` applied (validated: raises ``ValueError``)."""
+        return replace(self, **_coerce(changes))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> GraspParams:
+        """Build from ROS parameter values by name (lists become tuples; unknown names fail)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown grasp parameter(s) {', '.join(unknown)}")
+        return cls(**_coerce(dict(values)))
+
+
+def _coerce(values: dict[str, Any]) -> dict[str, Any]:
+    out = dict(values)
+    for name in _VECTOR_FIELDS:
+        if name in out and isinstance(out[name], (list, tuple)):
+            out[name] = tuple(out[name])
+    for name, spec in PARAM_SPECS.items():
+        # ROS hands a double parameter set from the shell as "2" an int: accept it as float.
+        value = out.get(name)
+        if not spec.integer and isinstance(value, int) and not isinstance(value, bool):
+            out[name] = float(value)
+    return out

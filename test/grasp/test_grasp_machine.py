@@ -1,0 +1,621 @@
+"""Grasp state machine, driven by scripted inputs with a per-step expectation table.
+
+Each script row is one step: the time, an optional request, the inputs (forces, angles, ...)
+and the state expected after the step (``None`` = do not check), plus an optional check of
+the commands.  No ROS, no clock, no sleeping: ``now`` is the row's time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bricard_hand_driver.grasp import (
+    FingerInput,
+    GraspCommands,
+    GraspController,
+    GraspInputs,
+    GraspParams,
+    GraspState,
+)
+
+P = GraspParams()  # defaults: open 0.0, closed 2.6 rad, target 2 N, contact 0.3 N x 3 samples
+DT = 0.01  # the node's cycle in these scripts (100 Hz)
+
+
+def inputs(
+    forces: Sequence[float] = (0.0, 0.0, 0.0),
+    angles: Sequence[float | None] = (0.0, 0.0, 0.0),
+    *,
+    fresh: bool = True,
+    loads: Sequence[float] = (0.0, 0.0, 0.0),
+    responding: Sequence[bool] = (True, True, True),
+    errors: Sequence[int] = (0, 0, 0),
+    age: float = 0.01,
+) -> GraspInputs:
+    fingers = tuple(
+        FingerInput(forces[i], fresh, angles[i], loads[i], responding[i], errors[i])
+        for i in range(3)
+    )
+    return GraspInputs(fingers, age)  # type: ignore[arg-type]
+
+
+@dataclass
+class Row:
+    t: float
+    inp: GraspInputs
+    expect: GraspState | None = None
+    request: str | None = None
+    check: Callable[[GraspCommands], object] | None = None
+
+
+@dataclass
+class Run:
+    ctl: GraspController = field(default_factory=lambda: GraspController(P))
+    commands: list[GraspCommands] = field(default_factory=list)
+    replies: list[tuple[bool, str]] = field(default_factory=list)
+
+    def play(self, rows: Sequence[Row]) -> Run:
+        for n, row in enumerate(rows):
+            if row.request == "grasp":
+                self.replies.append(self.ctl.request_grasp(row.t))
+            elif row.request == "release":
+                self.replies.append(self.ctl.request_release(row.t))
+            elif row.request == "stop":
+                self.replies.append(self.ctl.request_stop(row.t))
+            cmd = self.ctl.step(row.inp, row.t)
+            self.commands.append(cmd)
+            if row.expect is not None:
+                assert cmd.state == row.expect.value, (n, row.t, cmd)
+            if row.check is not None:
+                assert row.check(cmd) is not False, (n, row.t, cmd)
+        return self
+
+    @property
+    def state(self) -> GraspState:
+        return self.ctl.state
+
+
+def goals_are(*expected: float | None, tol: float = 1e-9) -> Callable[[GraspCommands], bool]:
+    def check(cmd: GraspCommands) -> bool:
+        for got, want in zip(cmd.finger_goals, expected, strict=True):
+            if (got is None) != (want is None):
+                return False
+            if got is not None and want is not None and abs(got - want) > tol:
+                return False
+        return True
+
+    return check
+
+
+def no_goals(cmd: GraspCommands) -> bool:
+    return not cmd.has_goals
+
+
+def to_closing(run: Run, t0: float = 0.0) -> float:
+    """Script: grasp request, preshape with open fingers, palm settle -> closing."""
+    rows = [
+        Row(t0, inputs(), GraspState.PRESHAPING, "grasp", goals_are(0.0, 0.0, 0.0)),
+        Row(t0 + 0.25, inputs(), GraspState.PRESHAPING, check=no_goals),
+        Row(t0 + P.palm_settle_s + 0.01, inputs(), GraspState.CLOSING, check=goals_are(0, 0, 0)),
+    ]
+    run.play(rows)
+    return t0 + P.palm_settle_s + 0.01
+
+
+def close_on_object(run: Run, contact_at: Sequence[float], t: float) -> tuple[float, list[float]]:
+    """Script: the fingers follow the ramp (present = goal) and touch at ``contact_at``.
+
+    Returns the time and the present angles once every finger has reported contact.
+    """
+    angles = [0.0, 0.0, 0.0]
+    for _ in range(400):
+        t += DT
+        forces = [1.0 if angles[i] >= contact_at[i] else 0.0 for i in range(3)]
+        cmd = run.ctl.step(inputs(forces, angles), t)
+        run.commands.append(cmd)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                angles[i] = g
+        if cmd.state != GraspState.CLOSING.value:
+            return t, angles
+    raise AssertionError("closing never ended")
+
+
+# -- the happy path ----------------------------------------------------------------------------
+def test_preshape_commands_palm_once_and_opens_fingers() -> None:
+    run = Run(GraspController(P.with_changes(object_size_m=0.04)))
+    #   t      inputs                      -> state        commands
+    run.play(
+        [
+            Row(0.00, inputs(angles=(0.3, 0.2, 0.4)), GraspState.PRESHAPING, "grasp",
+                lambda c: c.palm_mode == "closed" and c.finger_goals == (0.0, 0.0, 0.0)),
+            Row(0.01, inputs(angles=(0.2, 0.1, 0.2)), GraspState.PRESHAPING,
+                check=lambda c: c.palm_mode is None and not c.has_goals),
+            # open, but the palm has not settled yet (0.5 s)
+            Row(0.30, inputs(), GraspState.PRESHAPING),
+            Row(0.51, inputs(), GraspState.CLOSING, check=lambda c: c.reason is not None),
+        ]
+    )
+    assert run.commands[0].reason and "palm closed" in run.commands[0].reason
+    assert sum(c.palm_mode is not None for c in run.commands) == 1
+
+
+def test_happy_path_fingers_wait_for_each_other_then_squeeze_and_hold() -> None:
+    run = Run()
+    t = to_closing(run)
+    # finger_1 touches first (0.4 rad), the others later (0.8, 1.0 rad)
+    t, angles = close_on_object(run, (0.4, 0.8, 1.0), t)
+    assert run.state is GraspState.SQUEEZING
+    # after finger_1 reported contact its goal stayed put while the others ramped on
+    states = [c.state for c in run.commands]
+    first_contact = next(
+        n for n, c in enumerate(run.commands) if c.state == "closing" and c.finger_goals[0]
+        is not None and c.finger_goals[0] >= 0.4
+    )
+    later_goals_f1 = [c.finger_goals[0] for c in run.commands[first_contact + 4 :]]
+    later_goals_f2 = [c.finger_goals[1] for c in run.commands[first_contact + 4 :]]
+    assert all(g is None for g in later_goals_f1)
+    assert any(g is not None for g in later_goals_f2)
+    assert states.count("squeezing") == 1
+    # squeeze: force proportional to advance beyond contact, 40 N/rad (the default estimate)
+    contact = list(angles)
+    goals = list(angles)
+    for _ in range(300):
+        t += DT
+        forces = [1.0 + 40.0 * max(goals[i] - contact[i], 0.0) for i in range(3)]
+        cmd = run.ctl.step(inputs(forces, goals), t)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                assert g >= contact[i] - 1e-9  # the loop never backs off below contact here
+                goals[i] = g
+        if cmd.state == "holding":
+            break
+    assert run.state is GraspState.HOLDING
+    final = [1.0 + 40.0 * (goals[i] - contact[i]) for i in range(3)]
+    assert all(abs(f - P.target_force_n) <= 0.1 * P.target_force_n for f in final)
+    # holding in band: the goals stay still
+    for _ in range(20):
+        t += DT
+        cmd = run.ctl.step(inputs(final, goals), t)
+        assert cmd.state == "holding" and not cmd.has_goals
+
+
+def test_closing_ramp_speed_and_limits() -> None:
+    run = Run()
+    t = to_closing(run)
+    angles = [0.0, 0.0, 0.0]
+    cmd = run.ctl.step(inputs(angles=angles), t + DT)
+    assert cmd.finger_goals[0] == pytest.approx(P.closing_speed_rad_s * DT)
+    # a servo that does not follow: the goal never runs more than max_goal_lead_rad ahead
+    # of it (no wind-up) ...
+    for k in range(20):  # 0.2 s < stall_time_s
+        run.commands.append(run.ctl.step(inputs(angles=angles), t + DT * (k + 2)))
+    goals = [g for c in run.commands for g in c.finger_goals if g is not None]
+    assert run.ctl.machine.fingers[0].goal_a == pytest.approx(P.max_goal_lead_rad)
+    assert max(goals) <= P.max_goal_lead_rad + 1e-9
+    # ... and once it has not moved for stall_time_s that counts as contact (the backup)
+    cmd = run.ctl.step(inputs(angles=angles), t + DT + P.stall_time_s + 0.01)
+    assert cmd.state == "squeezing" and "stall" in (cmd.reason or "")
+
+
+# -- release -----------------------------------------------------------------------------------
+def test_release_opens_fingers_then_idle_when_open() -> None:
+    run = Run()
+    run.ctl.request_grasp(0.0)
+    #   t      inputs                          -> state       commands
+    run.play(
+        [
+            Row(0.01, inputs(), GraspState.PRESHAPING),
+            Row(0.02, inputs(angles=(1.0, 1.0, 1.0)), GraspState.RELEASING, "release",
+                goals_are(0.0, 0.0, 0.0)),
+            Row(0.10, inputs(angles=(0.5, 0.4, 0.3)), GraspState.RELEASING, check=no_goals),
+            Row(0.20, inputs(angles=(0.04, 0.0, 0.01)), GraspState.IDLE,
+                check=lambda c: "released" in (c.reason or "")),
+            Row(0.30, inputs(), GraspState.IDLE, check=no_goals),
+        ]
+    )
+
+
+def test_release_timeout_goes_idle() -> None:
+    run = Run()
+    run.play(
+        [
+            Row(0.0, inputs(angles=(1, 1, 1)), GraspState.RELEASING, "release"),
+            Row(1.0, inputs(angles=(0.6, 0.6, 0.6)), GraspState.RELEASING),
+            Row(0.01 + P.release_timeout_s + 0.01, inputs(angles=(0.5, 0.5, 0.5)),
+                GraspState.IDLE, check=lambda c: "release timeout" in (c.reason or "")),
+        ]
+    )
+
+
+# -- empty -------------------------------------------------------------------------------------
+def test_empty_when_closed_limit_reached_without_contact() -> None:
+    run = Run()
+    t = to_closing(run)
+    t, angles = close_on_object(run, (math.inf, math.inf, math.inf), t)
+    assert run.state is GraspState.EMPTY
+    assert "no contact" in (run.commands[-1].reason or "")
+    assert all(a >= P.closed_angles_rad[0] - P.limit_tolerance_rad for a in angles)
+    assert t - P.palm_settle_s < P.closing_timeout_s
+    cmd = run.ctl.step(inputs(angles=angles), t + DT)
+    assert cmd.state == "empty" and not cmd.has_goals
+
+
+def test_empty_when_fewer_fingers_than_required_touch() -> None:
+    run = Run()
+    t = to_closing(run)
+    close_on_object(run, (0.5, math.inf, math.inf), t)
+    assert run.state is GraspState.EMPTY
+    assert "only 1 finger" in (run.commands[-1].reason or "")
+
+
+# -- holding, slip and loss --------------------------------------------------------------------
+def to_holding(run: Run) -> tuple[float, list[float]]:
+    """Script: grasp with contact at 0.5 rad and force 2 N right away -> holding."""
+    t = to_closing(run)
+    t, angles = close_on_object(run, (0.5, 0.5, 0.5), t)
+    for _ in range(100):  # the setpoint ramps from the contact force (1 N) to 2 N
+        t += DT
+        run.ctl.step(inputs((2.0, 2.0, 2.0), angles), t)
+        if run.state is not GraspState.SQUEEZING:
+            break
+    assert run.state is GraspState.HOLDING
+    return t, angles
+
+
+def test_lost_when_every_force_vanishes_while_holding() -> None:
+    run = Run()
+    t, angles = to_holding(run)
+    rows = [
+        # all forces gone: a slip first asks for a re-squeeze ...
+        Row(t + 0.01, inputs((0.0, 0.0, 0.0), angles), GraspState.SQUEEZING),
+        Row(t + 0.05, inputs((0.0, 0.0, 0.0), angles), GraspState.SQUEEZING),
+        # ... and once they stay gone for lost_time_s the object is lost: hold still
+        Row(t + 0.02 + P.lost_time_s, inputs((0.0, 0.0, 0.0), angles), GraspState.LOST,
+            check=goals_are(*angles)),
+        Row(t + 0.30, inputs((0.0, 0.0, 0.0), angles), GraspState.LOST, check=no_goals),
+    ]
+    run.play(rows)
+
+
+def test_slip_resqueezes_with_a_higher_target_then_holds() -> None:
+    run = Run()
+    t, angles = to_holding(run)
+    low = P.target_force_n - P.hold_band_n - 0.1
+    run.play([Row(t + DT, inputs((low, 2.0, 2.0), angles), GraspState.SQUEEZING,
+                  check=lambda c: "slip on finger_1" in (c.reason or ""))])
+    target = run.ctl.machine.target_n
+    assert target == pytest.approx(P.target_force_n * P.slip_target_gain)
+    goals = list(angles)
+    t += DT
+    for _ in range(200):
+        t += DT
+        forces = [low + 40.0 * (goals[0] - angles[0]), 2.0 + 40 * (goals[1] - angles[1]),
+                  2.0 + 40 * (goals[2] - angles[2])]
+        cmd = run.ctl.step(inputs(forces, goals), t)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                goals[i] = g
+        if cmd.state == "holding":
+            break
+    assert run.state is GraspState.HOLDING
+    assert abs(forces[0] - target) <= 0.1 * target
+    assert run.ctl.machine.resqueezes == 1
+
+
+def test_slip_bounded_by_the_advance_ceiling_then_lost() -> None:
+    run = Run()
+    t, angles = to_holding(run)
+    goals = list(angles)
+    states = []
+    for _ in range(200):
+        t += DT
+        cmd = run.ctl.step(inputs((0.5, 0.5, 0.5), goals), t)  # force never comes back
+        states.append(cmd.state)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                goals[i] = g
+    # the re-squeeze advanced at most max_squeeze_advance_rad beyond contact
+    assert max(goals) <= angles[0] + P.max_squeeze_advance_rad + 1e-9
+    assert run.state is GraspState.HOLDING  # 0.5 N is still a grip: it holds at the ceiling
+    run.play([Row(t + 0.01, inputs((0.0, 0.0, 0.0), goals), None),
+              Row(t + 0.02 + P.lost_time_s, inputs((0.0, 0.0, 0.0), goals), GraspState.LOST)])
+    assert "squeezing" in states
+
+
+def test_over_force_while_holding_eases_back_without_leaving_holding() -> None:
+    run = Run()
+    t, angles = to_holding(run)
+    high = P.target_force_n + P.hold_band_n + 0.3
+    cmd = run.ctl.step(inputs((high, 2.0, 2.0), angles), t + DT)
+    assert cmd.state == "holding"
+    cmd = run.ctl.step(inputs((high, 2.0, 2.0), angles), t + 2 * DT)
+    assert cmd.state == "holding"
+    assert cmd.finger_goals[0] is not None and cmd.finger_goals[0] < angles[0]
+
+
+def test_hold_timeout_releases_when_configured() -> None:
+    run = Run(GraspController(P.with_changes(hold_timeout_s=1.0)))
+    t, angles = to_holding(run)
+    run.play([Row(t + 0.5, inputs((2.0, 2.0, 2.0), angles), GraspState.HOLDING),
+              Row(t + 1.1, inputs((2.0, 2.0, 2.0), angles), GraspState.RELEASING,
+                  check=goals_are(0.0, 0.0, 0.0))])
+
+
+# -- faults ------------------------------------------------------------------------------------
+def test_stale_sensor_faults_and_freezes_goals_at_present_within_one_step() -> None:
+    run = Run()
+    t = to_closing(run)
+    present = (0.31, 0.29, 0.30)
+    #   t        inputs                          -> state      commands
+    run.play(
+        [
+            Row(t + DT, inputs(angles=present), GraspState.CLOSING),
+            Row(t + 2 * DT, inputs(angles=present, fresh=False, age=0.15), GraspState.FAULT,
+                goals_are(*present)),
+            Row(t + 3 * DT, inputs(angles=(0.5, 0.5, 0.5), fresh=False, age=0.16),
+                GraspState.FAULT, no_goals),
+        ]
+    )
+    assert "stale" in (run.commands[-2].reason or "")
+    # the fault persists: a new grasp is refused with the reason, release too
+    ok, msg = run.ctl.request_grasp(t + 0.1)
+    assert not ok and "fault persists" in msg and "stale" in msg
+    ok, msg = run.ctl.request_release(t + 0.1)
+    assert not ok and "fault persists" in msg
+    # once the stream is back, the fault clears and a grasp is accepted again
+    run.ctl.step(inputs(angles=present), t + 0.2)
+    assert run.ctl.request_grasp(t + 0.21)[0]
+
+
+def test_silent_servo_faults_holding_its_last_known_position() -> None:
+    run = Run()
+    t = to_closing(run)
+    run.play([Row(t + DT, inputs(angles=(0.2, 0.2, 0.2)), GraspState.CLOSING)])
+    t += DT
+    silent = inputs(angles=(0.25, None, 0.25), responding=(True, False, True))
+    run.play([Row(t + 0.05, silent, GraspState.CLOSING),
+              Row(t + 0.02 + P.servo_timeout_s, silent, GraspState.FAULT,
+                  goals_are(0.25, 0.2, 0.25))])
+    assert "finger_2 servo silent" in (run.commands[-1].reason or "")
+
+
+@pytest.mark.parametrize(("bits", "name"), [(0x20, "overload"), (0x04, "overheat")])
+def test_servo_error_bits_fault(bits: int, name: str) -> None:
+    run = Run()
+    t, angles = to_holding(run)
+    run.play([Row(t + DT, inputs((2, 2, 2), angles, errors=(0, 0, bits)), GraspState.FAULT,
+                  goals_are(*angles))])
+    assert f"finger_3 servo error 0x{bits:02X} ({name})" in (run.commands[-1].reason or "")
+
+
+def test_error_mask_ignores_masked_bits() -> None:
+    run = Run(GraspController(P.with_changes(error_mask=0x20)))
+    t, angles = to_holding(run)
+    run.play([Row(t + DT, inputs((2, 2, 2), angles, errors=(0x01, 0, 0)), GraspState.HOLDING)])
+
+
+# -- timeouts ----------------------------------------------------------------------------------
+def test_preshape_timeout_faults_when_a_finger_does_not_open() -> None:
+    run = Run()
+    stuck = inputs(angles=(0.0, 0.4, 0.0))
+    run.play([Row(0.0, stuck, GraspState.PRESHAPING, "grasp"),
+              Row(1.0, stuck, GraspState.PRESHAPING),
+              Row(P.preshape_timeout_s + 0.01, stuck, GraspState.FAULT)])
+    assert "preshape timeout: finger_2" in (run.commands[-1].reason or "")
+    # a timeout is not a standing condition: the next step clears it, a new grasp is accepted
+    run.ctl.step(stuck, P.preshape_timeout_s + 0.02)
+    assert run.ctl.request_grasp(P.preshape_timeout_s + 0.03)[0]
+
+
+def test_closing_timeout_faults_when_a_finger_neither_touches_nor_reaches_the_limit() -> None:
+    run = Run()
+    t0 = to_closing(run)
+    t = t0
+    angle = 0.0
+    while t < t0 + P.closing_timeout_s + 0.05:
+        t += DT
+        angle += 0.1 * DT  # a servo crawling at 0.1 rad/s: moving, so never stalled
+        cmd = run.ctl.step(inputs(angles=(angle, angle, angle)), t)
+        if cmd.state != "closing":
+            break
+    assert cmd.state == "fault"
+    assert "closing timeout" in (cmd.reason or "")
+    assert cmd.finger_goals == pytest.approx((angle, angle, angle))
+
+
+def test_squeeze_timeout_holds_at_the_forces_reached() -> None:
+    run = Run()
+    t = to_closing(run)
+    t, angles = close_on_object(run, (0.5, 0.5, 0.5), t)
+    t_sq = t
+    k = 0
+    cmd = None
+    while t < t_sq + P.squeeze_timeout_s + 0.05:
+        t += DT
+        k += 1
+        f = 1.0 if k % 2 else 3.0  # never settles inside the tolerance
+        cmd = run.ctl.step(inputs((f, f, f), angles), t)
+        if cmd.state != "squeezing":
+            break
+    assert cmd is not None and cmd.state == "holding"
+    assert "squeeze timeout" in (cmd.reason or "")
+
+
+# -- contact backups ---------------------------------------------------------------------------
+def test_contact_by_servo_load_when_the_tip_sensor_sees_nothing() -> None:
+    run = Run()
+    t = to_closing(run)
+    angles = [0.0, 0.0, 0.0]
+    for _ in range(100):
+        t += DT
+        loads = [0.6 if a >= 0.3 else 0.05 for a in angles]
+        cmd = run.ctl.step(inputs(angles=angles, loads=loads), t)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                angles[i] = g
+        if cmd.state != "closing":
+            break
+    assert cmd.state == "squeezing"
+    assert "load" in (cmd.reason or "")
+
+
+def test_contact_by_stall_when_the_finger_stops_advancing() -> None:
+    run = Run()
+    t = to_closing(run)
+    angles = [0.0, 0.0, 0.0]
+    for _ in range(200):
+        t += DT
+        cmd = run.ctl.step(inputs(angles=angles), t)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                angles[i] = min(g, 0.4)  # blocked at 0.4 rad, no force, no load reading
+        if cmd.state != "closing":
+            break
+    assert cmd.state == "squeezing"
+    assert "stall" in (cmd.reason or "")
+
+
+def test_a_noise_spike_below_the_sample_count_is_not_contact() -> None:
+    run = Run()
+    t = to_closing(run)
+    angles = [0.2, 0.2, 0.2]
+    run.ctl.step(inputs((0.5, 0.0, 0.0), angles), t + DT)
+    run.ctl.step(inputs((0.5, 0.0, 0.0), angles), t + 2 * DT)
+    run.ctl.step(inputs((0.0, 0.0, 0.0), angles), t + 3 * DT)  # gone again: count resets
+    cmd = run.ctl.step(inputs((0.5, 0.0, 0.0), angles), t + 4 * DT)
+    assert cmd.state == "closing"
+    assert run.ctl.machine.fingers[0].mode.value == "approach"
+    # stale (not fresh) repeats of one sample do not count either
+    for k in range(5):
+        run.ctl.step(inputs((0.5, 0.0, 0.0), angles, fresh=False), t + (5 + k) * DT)
+    assert run.ctl.machine.fingers[0].mode.value == "approach"
+
+
+# -- requests ----------------------------------------------------------------------------------
+def test_grasp_refused_while_running_with_reason() -> None:
+    run = Run()
+    to_closing(run)
+    ok, msg = run.ctl.request_grasp(1.0)
+    assert not ok
+    assert "already running" in msg and "closing" in msg
+    assert run.state is GraspState.CLOSING
+
+
+def test_grasp_accepted_again_from_empty_and_lost() -> None:
+    run = Run()
+    t = to_closing(run)
+    close_on_object(run, (math.inf,) * 3, t)
+    assert run.state is GraspState.EMPTY
+    assert run.ctl.request_grasp(10.0)[0]
+    run = Run()
+    t, angles = to_holding(run)
+    run.ctl.step(inputs(angles=angles), t + 0.01)
+    run.ctl.step(inputs(angles=angles), t + 0.5)
+    assert run.state is GraspState.LOST
+    assert run.ctl.request_grasp(t + 0.6)[0]
+
+
+def test_stop_holds_present_positions_then_sends_nothing() -> None:
+    run = Run()
+    t = to_closing(run)
+    run.ctl.step(inputs(angles=(0.2, 0.3, 0.4)), t + DT)
+    ok, msg = run.ctl.request_stop(t + 2 * DT)
+    assert ok and "closing" in msg
+    cmd = run.ctl.step(inputs(angles=(0.21, 0.31, 0.41)), t + 2 * DT)
+    assert cmd.state == "idle"
+    assert cmd.finger_goals == pytest.approx((0.21, 0.31, 0.41))
+    for k in range(50):
+        cmd = run.ctl.step(inputs((3, 3, 3), (0.5, 0.5, 0.5), loads=(1, 1, 1)), t + (3 + k) * DT)
+        assert cmd.state == "idle" and not cmd.has_goals and cmd.palm_mode is None
+
+
+def test_stop_while_a_fault_persists_keeps_the_fault() -> None:
+    run = Run()
+    to_closing(run)
+    run.ctl.step(inputs(age=1.0), 1.0)
+    assert run.state is GraspState.FAULT
+    ok, msg = run.ctl.request_stop(1.01)
+    assert ok and "fault persists" in msg
+    assert run.ctl.step(inputs(age=1.0), 1.02).state == "fault"
+
+
+def test_invalid_params_refused_with_reason() -> None:
+    ctl = GraspController(P)
+    with pytest.raises(ValueError, match=r"target_force_n=40\.0 is outside the allowed range"):
+        P.with_changes(target_force_n=40.0)
+    # a params object that went bad behind the constructor's back is refused at the request
+    bad = P.with_changes()
+    object.__setattr__(bad, "closing_speed_rad_s", -1.0)
+    ok, msg = ctl.request_grasp(0.0, bad)
+    assert not ok and "invalid parameters" in msg and "closing_speed_rad_s" in msg
+    assert ctl.state is GraspState.IDLE
+
+
+# -- sign convention ---------------------------------------------------------------------------
+def test_reversed_fingers_close_towards_lower_angles() -> None:
+    p = P.with_changes(open_angles_rad=(3.0, 0.0, 3.0), closed_angles_rad=(0.4, 2.6, 0.4))
+    ctl = GraspController(p)
+    ctl.request_grasp(0.0)
+    present = (3.0, 0.0, 3.0)
+    cmd = ctl.step(inputs(angles=present), 0.0)
+    assert cmd.finger_goals == (3.0, 0.0, 3.0)
+    ctl.step(inputs(angles=present), 0.6)
+    cmd = ctl.step(inputs(angles=present), 0.61)
+    g = cmd.finger_goals
+    assert g[0] is not None and g[1] is not None and g[2] is not None
+    assert g[0] < 3.0 and g[1] > 0.0 and g[2] < 3.0
+
+
+# -- goals always inside the limits (property) -------------------------------------------------
+_finger = st.builds(
+    FingerInput,
+    force_n=st.floats(-1.0, 20.0),
+    force_fresh=st.booleans(),
+    angle_rad=st.one_of(st.none(), st.floats(-7.0, 7.0)),
+    load=st.floats(-1.0, 1.0),
+    responding=st.booleans(),
+    error_bits=st.sampled_from([0, 0, 0, 0x20]),
+)
+_event = st.tuples(
+    st.sampled_from([None, None, None, None, "grasp", "release", "stop"]),
+    st.floats(0.001, 0.3),
+    st.tuples(_finger, _finger, _finger),
+    st.floats(0.0, 0.3),
+)
+_limits = st.tuples(st.floats(-3.0, 3.0), st.floats(0.2, 3.0), st.booleans())
+
+
+@settings(max_examples=60, deadline=None)
+@given(limits=st.lists(_limits, min_size=3, max_size=3), events=st.lists(_event, max_size=60))
+def test_goals_always_inside_the_finger_limits(
+    limits: list[tuple[float, float, bool]], events: list
+) -> None:
+    opens = tuple(o for o, _, _ in limits)
+    closeds = tuple(o + (d if up else -d) for o, d, up in limits)
+    p = P.with_changes(
+        open_angles_rad=opens, closed_angles_rad=closeds, stall_time_s=0.05,
+        palm_settle_s=0.0, lost_time_s=0.0,
+    )
+    ctl = GraspController(p)
+    now = 0.0
+    for request, dt, fingers, age in events:
+        if request == "grasp":
+            ctl.request_grasp(now)
+        elif request == "release":
+            ctl.request_release(now)
+        elif request == "stop":
+            ctl.request_stop(now)
+        now += dt
+        cmd = ctl.step(GraspInputs(fingers, age), now)
+        assert cmd.state in {s.value for s in GraspState}
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                low, high = sorted((opens[i], closeds[i]))
+                assert low - 1e-12 <= g <= high + 1e-12
