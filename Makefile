@@ -61,8 +61,14 @@ test-quick: $(STAMP)
 analysis: $(STAMP)
 	$(VENV)/bin/palm_analysis --out $(OUT)/analysis
 
-demo: setup
-	$(VENV)/bin/palm_analysis --out $(OUT)/analysis
+# The demo: the whole hand on the simulator.  OBJECT, PALM_MODE and HOLD choose the scenario;
+# DEMO_ARGS passes anything else (e.g. DEMO_ARGS="--record run.csv").
+OBJECT    ?= apple
+PALM_MODE ?= auto
+HOLD      ?= 3
+demo: setup colcon
+	. install/setup.sh && install/bricard_hand_driver/lib/bricard_hand_driver/demo \
+	  --object $(OBJECT) --palm-mode $(PALM_MODE) --hold $(HOLD) --out $(OUT)/demo $(DEMO_ARGS)
 
 bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -1,0 +1,49 @@
+"""The shipped parameter files build valid configurations for every node (no ROS needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from bricard_hand_driver.grasp import GraspParams
+from bricard_hand_driver.grasp_node import FIELD_OF
+from bricard_hand_driver.hand_config import HandConfig
+from bricard_hand_driver.sensor.calibration import CalibrationConfig, flatten
+from bricard_hand_kinematics.config import palm_from_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _node_params(doc: dict[str, Any], node: str) -> dict[str, Any]:
+    shared = doc.get("/**", {}).get("ros__parameters", {})
+    own = doc.get(f"/**/{node}", {}).get("ros__parameters", {})
+    return flatten({**shared, **own})
+
+
+@pytest.mark.parametrize("name", ["sim.yaml", "hand.yaml"])
+def test_parameter_file_builds_every_node_configuration(name: str) -> None:
+    doc = yaml.safe_load((ROOT / "config" / name).read_text())
+    driver = _node_params(doc, "driver")
+    hand = HandConfig.from_lists(
+        driver["servos.names"], driver["servos.ids"],
+        driver["servos.min_angle"], driver["servos.max_angle"],
+    )
+    assert hand.ids == (1, 2, 3, 4, 5, 6)
+    palm_values = {k: v for k, v in driver.items() if k.startswith("palm.")}
+    palm, transmission = palm_from_params(palm_values)
+    assert transmission.servo_names == ("palm_1", "palm_2", "palm_3")
+    CalibrationConfig.from_parameters({k: v for k, v in driver.items() if k.startswith("sensor")})
+    grasp = _node_params(doc, "grasp_controller")
+    fields = {FIELD_OF.get(k, k): v for k, v in grasp.items() if not k.startswith("palm.")}
+    params = GraspParams.from_mapping(fields)
+    for i, finger in enumerate(("finger_1", "finger_2", "finger_3")):
+        spec = hand.by_name(finger)
+        for angle in (params.open_angles_rad[i], params.closed_angles_rad[i]):
+            assert spec.min_angle <= angle <= spec.max_angle, (finger, angle)
+    kin = _node_params(doc, "kinematics")
+    low, high = palm.height_range
+    for mode in ("closed", "half", "open"):
+        assert low < kin[f"presets.{mode}"] < high
