@@ -10,6 +10,13 @@ prints exactly one JSON line, e.g.::
 then serves until SIGINT or SIGTERM.  ``control`` is a Unix socket taking JSON-line commands
 (fault injection, placing objects); see :mod:`bricard_hand_driver.sim.core`.
 
+The hand's physics (:mod:`.hand_world`: palm kinematics, tendon fingers, an object from the
+catalogue) links the servos to the fingertip sensors: ``--object NAME`` puts an object in the
+hand at start, ``--list-objects`` prints the catalogue.
+
+``--sensor-firmware ELF`` serves the sensor port from the real sketch running in simavr
+(:mod:`.firmware_board`, harness built by ``make -C firmware/sim``) instead of the Python model.
+
 Importable for tests: :class:`HardwareSim` is a context manager running the same loop in a
 background thread.
 """
@@ -28,6 +35,9 @@ from types import FrameType
 from typing import Any
 
 from .core import SimCore
+from .firmware_board import FirmwareBoard
+from .hand_world import HandWorld, catalogue_table
+from .objects import OBJECTS, get_object
 from .pty_link import PtyLink
 from .sensor_board_sim import SimulatedSensorBoard
 from .servo_bus_sim import SimulatedServoBus
@@ -50,7 +60,14 @@ class HardwareSim:
         servo_initial_positions: dict[int, int] | None = None,
         servo_return_delay_us: float | None = None,
         servo_echo: bool = False,
+        servo_angle_limits: dict[int, tuple[int, int]] | None = None,
+        object_name: str | None = None,
+        physics: bool = True,
+        sensor_firmware: Path | str | None = None,
     ) -> None:
+        if object_name is not None and not physics:
+            raise ValueError("an object needs the hand physics (physics=True)")
+        obj = None if object_name is None else get_object(object_name)  # before any resource
         self._tmpdir = None
         if directory is None:
             self._tmpdir = tempfile.TemporaryDirectory(prefix="bricard-sim-")
@@ -60,12 +77,21 @@ class HardwareSim:
         self.servo_bus = SimulatedServoBus(
             PtyLink(self.directory / "servo", servo_baud), servo_ids=servo_ids, seed=seed,
             initial_positions=servo_initial_positions, return_delay_us=servo_return_delay_us,
-            echo=servo_echo,
+            echo=servo_echo, angle_limits=servo_angle_limits,
         )
         self.servo_bus.register_commands(self.core)
         self.core.add_device(self.servo_bus)
         self.sensor_board: SimulatedSensorBoard | None = None
-        if sensor:
+        self.firmware_board: FirmwareBoard | None = None
+        if sensor and sensor_firmware is not None:  # the sketch itself, emulated
+            if sensor_rate_hz is not None:
+                raise ValueError("the firmware boots at its own rate (the host sets others)")
+            self.firmware_board = FirmwareBoard(
+                sensor_firmware, link=self.directory / "sensor",
+                control=self.directory / "firmware.sock",
+            )
+            self.firmware_board.register_commands(self.core)
+        elif sensor:
             kwargs: dict[str, Any] = {"seed": seed}
             if sensor_rate_hz is not None:
                 kwargs["rate_hz"] = sensor_rate_hz
@@ -74,6 +100,12 @@ class HardwareSim:
             )
             self.sensor_board.register_commands(self.core)
             self.core.add_device(self.sensor_board)
+        self.world: HandWorld | None = None
+        if physics:
+            sink = self.sensor_board if self.firmware_board is None else self.firmware_board
+            self.world = HandWorld(self.servo_bus, sink, obj=obj)
+            self.world.register_commands(self.core)
+            self.core.add_world(self.world)
         if control_socket:
             self.core.open_control_socket(self.directory / "control.sock")
 
@@ -83,6 +115,8 @@ class HardwareSim:
 
     @property
     def sensor_port(self) -> str | None:
+        if self.firmware_board is not None:
+            return self.firmware_board.sensor_port
         return None if self.sensor_board is None else str(self.sensor_board.link.path)
 
     @property
@@ -97,11 +131,15 @@ class HardwareSim:
         }
 
     def start(self) -> HardwareSim:
+        if self.firmware_board is not None:
+            self.firmware_board.start()
         self.core.start()
         return self
 
     def stop(self) -> None:
         self.core.stop()
+        if self.firmware_board is not None:
+            self.firmware_board.stop()
         if self._tmpdir is not None:
             self._tmpdir.cleanup()
             self._tmpdir = None
@@ -113,6 +151,32 @@ class HardwareSim:
     def command(self, name: str, **args: Any) -> Any:
         """Run a control command in-process, as the control socket would."""
         return self.core.call(lambda: self.core.command({"cmd": name, **args}))
+
+    # -- the world (thread-safe: each runs on the simulator thread) ----------------------------
+    def _hand(self) -> HandWorld:
+        if self.world is None:
+            raise RuntimeError("this simulator runs without the hand physics (physics=False)")
+        return self.world
+
+    def place_object(self, name: str, offset_xy_m: Sequence[float] = (0.0, 0.0)) -> dict[str, Any]:
+        """Put catalogue object ``name`` in the hand (replacing any); returns its entry."""
+        world = self._hand()
+        return self.core.call(lambda: world.place_object(name, offset_xy_m))
+
+    def remove_object(self) -> str | None:
+        """Take the object out of the hand; returns its name (None if there was none)."""
+        world = self._hand()
+        return self.core.call(world.remove_object)
+
+    def slip_object(self, rate_m_s: float) -> None:
+        """Let the object slide out at ``rate_m_s`` (0 stops the slip)."""
+        world = self._hand()
+        self.core.call(lambda: world.slip_object(rate_m_s))
+
+    def world_state(self, **hold_kwargs: float) -> dict[str, Any]:
+        """Palm, fingers, forces, contacts, object and hold verdict (:meth:`HandWorld.state`)."""
+        world = self._hand()
+        return self.core.call(lambda: world.state(**hold_kwargs))
 
     def __enter__(self) -> HardwareSim:
         return self.start()
@@ -135,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--sensor-rate", type=int, default=None, help="frames/s (default: the firmware's)"
     )
     parser.add_argument("--no-sensor", action="store_true", help="serve the servo bus only")
+    parser.add_argument("--sensor-firmware", type=Path, default=None, metavar="ELF",
+                        help="run this build of the sketch in simavr for the sensor port "
+                        "(make -C firmware/sim builds the harness and "
+                        "firmware/sim/build/fingertips/bricard_fingertips.elf)")
     parser.add_argument("--dir", type=Path, default=None, help="where to put the port links")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--initial-positions", default="",
@@ -142,18 +210,45 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--return-delay-us", type=float, default=None,
                         help="servo return delay (sets register 7; default 0)")
     parser.add_argument("--echo", action="store_true", help="adapter echoes host bytes")
+    parser.add_argument("--angle-limits", default="",
+                        help="servo EEPROM angle limits in ticks, e.g. 1=92:4004,4=1918:3743 "
+                        "(default 0:4095); give the driver's configured limits so the "
+                        "simulator's limit_violations count means 'outside the configuration'")
+    parser.add_argument("--object", default=None, metavar="NAME",
+                        help="put this catalogue object in the hand at start (default: none)")
+    parser.add_argument("--list-objects", action="store_true",
+                        help="print the object catalogue and exit")
+    parser.add_argument("--no-physics", action="store_true",
+                        help="no hand physics: servos and fingertips stay unconnected")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.list_objects:
+        print(catalogue_table())
+        return 0
+    if args.object is not None:
+        try:
+            get_object(args.object)
+        except KeyError:
+            print(f"hardware_sim: unknown --object {args.object!r}; valid names: "
+                  f"{', '.join(OBJECTS)}", file=sys.stderr)
+            return 2
+        if args.no_physics:
+            print("hardware_sim: --object needs the hand physics (drop --no-physics)",
+                  file=sys.stderr)
+            return 2
     try:
         ids = [int(x) for x in args.servo_ids.split(",") if x.strip()]
         starts = {int(k): int(v) for k, v in
                   (item.split("=") for item in args.initial_positions.split(",") if item.strip())}
-    except ValueError:
-        print(f"hardware_sim: --servo-ids must be integers and --initial-positions ID=ticks, "
-              f"got {args.servo_ids!r} / {args.initial_positions!r}", file=sys.stderr)
+        limits = {int(k): (int(v.split(":")[0]), int(v.split(":")[1])) for k, v in
+                  (item.split("=") for item in args.angle_limits.split(",") if item.strip())}
+    except (ValueError, IndexError):
+        print(f"hardware_sim: --servo-ids must be integers, --initial-positions ID=ticks and "
+              f"--angle-limits ID=MIN:MAX, got {args.servo_ids!r} / {args.initial_positions!r}"
+              f" / {args.angle_limits!r}", file=sys.stderr)
         return 2
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
@@ -168,6 +263,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         servo_initial_positions=starts,
         servo_return_delay_us=args.return_delay_us,
         servo_echo=args.echo,
+        servo_angle_limits=limits,
+        object_name=args.object,
+        physics=not args.no_physics,
+        sensor_firmware=args.sensor_firmware,
     )
     done = threading.Event()
 

@@ -72,6 +72,15 @@ class GoalRecord:
     ticks: int
 
 
+@dataclass(frozen=True, slots=True)
+class PositionRecord:
+    """A present position as it left in a reply (READ or SYNC READ covering address 56)."""
+
+    time: float  # when the request arrived
+    servo_id: int
+    ticks: int  # signed, as in the reply before any injected corruption
+
+
 @dataclass(slots=True)
 class SimBusStats:
     packets_received: int = 0
@@ -407,7 +416,13 @@ class SimulatedServoBus:
         reboot_time_s: float = 1.8,
         goal_log_size: int = 100_000,
         model: ServoModel = STS3215,
+        angle_limits: Mapping[int, tuple[int, int]] | None = None,
     ) -> None:
+        """``angle_limits``: per ID the EEPROM (min, max) angle limits [ticks] (default 0..4095).
+
+        Set them to the driver's configured goal limits and :attr:`limit_violations` counts
+        exactly the goals outside those limits.
+        """
         self.link = link
         self._rng = random.Random(seed)
         positions = dict(initial_positions or {})
@@ -416,6 +431,13 @@ class SimulatedServoBus:
                            supply_voltage=supply_voltage, rng=random.Random(seed * 1000 + i))
             for i in servo_ids
         ]
+        for servo_id, (low, high) in (angle_limits or {}).items():
+            if not 0 <= low < high <= 4095:
+                raise ValueError(f"servo {servo_id}: angle limits {low}:{high} outside 0..4095")
+            for servo in self.servo_list:
+                if servo.servo_id == servo_id:
+                    servo.set_register(STS.MIN_ANGLE_LIMIT.address, low)
+                    servo.set_register(STS.MAX_ANGLE_LIMIT.address, high)
         for servo_id, regs in (register_overrides or {}).items():
             for servo in self.servo_list:
                 if servo.servo_id == servo_id:
@@ -433,6 +455,7 @@ class SimulatedServoBus:
         self.goals_total = 0
         self.limit_violations = 0
         self.violation_log: deque[GoalRecord] = deque(maxlen=1000)
+        self.position_log: deque[PositionRecord] = deque(maxlen=goal_log_size)
         self.drop_next = 0
         self.drop_fraction = 0.0
         self.corrupt_next = 0
@@ -605,7 +628,9 @@ class SimulatedServoBus:
             answer = instr in (Instruction.PING, Instruction.READ) or (
                 not broadcast and servo.memory[STS.RESPONSE_STATUS_LEVEL.address] >= 1)
             if instr == Instruction.PING or (answer and not broadcast):
-                self._reply(servo, reply, now)
+                sent = self._reply(servo, reply, now)
+                if sent and instr == Instruction.READ:
+                    self._log_position(servo, params[0], params[1], now)
         if reindex:
             self._reindex()
 
@@ -632,6 +657,9 @@ class SimulatedServoBus:
                 packet = self._status_packet(servo, servo.read(address, length))
                 if packet is None:
                     continue
+                if address <= 56 and address + length >= 58:
+                    self.position_log.append(PositionRecord(now, servo.servo_id,
+                                                            servo.signed(56, 15)))
                 delay = servo.memory[7] * 2e-6
                 if delay == 0.0:
                     burst += packet  # back-to-back: one chunk, released when its last byte is due
@@ -674,10 +702,16 @@ class SimulatedServoBus:
         self.stats.replies_sent += 1
         return bytes(packet)
 
-    def _reply(self, servo: SimulatedServo, data: bytes, now: float) -> None:
+    def _reply(self, servo: SimulatedServo, data: bytes, now: float) -> bool:
         packet = self._status_packet(servo, data)
         if packet is not None:
             self.link.send(packet, now, servo.memory[7] * 2e-6)
+        return packet is not None
+
+    def _log_position(self, servo: SimulatedServo, address: int, length: int,
+                      now: float) -> None:
+        if address <= 56 and address + length >= 58:
+            self.position_log.append(PositionRecord(now, servo.servo_id, servo.signed(56, 15)))
 
     def _log_goals(self, servo: SimulatedServo, goals: list[int], now: float) -> None:
         for ticks in goals:
@@ -739,6 +773,13 @@ class SimulatedServoBus:
                 self.goal_log.clear()
             return out
 
+        def position_log(cmd: dict[str, Any]) -> list[list[float]]:
+            since = float(cmd.get("since", float("-inf")))
+            out = [[r.time, r.servo_id, r.ticks] for r in self.position_log if r.time >= since]
+            if cmd.get("clear"):
+                self.position_log.clear()
+            return out
+
         def violations(_cmd: dict[str, Any]) -> dict[str, Any]:
             return {"count": self.limit_violations, "goals_total": self.goals_total,
                     "recent": [[g.time, g.servo_id, g.ticks] for g in self.violation_log]}
@@ -771,6 +812,7 @@ class SimulatedServoBus:
         core.register("servo_clear_faults", lambda _c: self.clear_faults())
         core.register("servo_goal_log", goal_log)
         core.register("servo_limit_violations", violations)
+        core.register("servo_position_log", position_log)
         core.register("servo_state", lambda c: [self.state(i) for i in ids(c)])
         core.register("servo_external_torque", external_torque)
         core.register("servo_set_register", set_register)
