@@ -32,14 +32,17 @@ $(STAMP): requirements.txt requirements-dev.txt $(foreach p,$(PKGS),$(p)/setup.p
 
 setup: $(STAMP) firmware-deps
 
-# Debian's Arduino toolchain builds the Nano sketch; installed here so a clean machine works.
+# Debian's Arduino toolchain builds the Nano sketch and simavr runs the same .elf in tests;
+# installed here so a clean machine works.
+APT_PKGS    := arduino-mk arduino-core-avr simavr libsimavr-dev libelf-dev
+SIMAVR_H    := /usr/include/simavr/sim_avr.h
 firmware-deps:
-	@if [ ! -f $(ARDUINO_MK) ]; then \
+	@if [ ! -f $(ARDUINO_MK) ] || [ ! -f $(SIMAVR_H) ]; then \
 	  if [ "$$(id -u)" = 0 ]; then \
-	    echo "== installing arduino-mk and arduino-core-avr (apt)"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq arduino-mk arduino-core-avr >/dev/null; \
+	    echo "== installing $(APT_PKGS) (apt)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(APT_PKGS) >/dev/null; \
 	  else \
-	    echo "arduino-mk is missing: run 'sudo apt-get install arduino-mk arduino-core-avr'"; exit 1; \
+	    echo "firmware tools missing: run 'sudo apt-get install $(APT_PKGS)'"; exit 1; \
 	  fi; \
 	fi
 
