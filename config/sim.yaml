@@ -27,7 +27,7 @@
     sensor_baud: 1000000
     cycle_rate: 200.0
     auto_start: true
-    adapter_margin: 0.002              # a pty has no USB latency
+    adapter_margin: 0.010              # no USB latency, but the simulator shares a loaded CPU
     servos:
       names: [palm_1, palm_2, palm_3, finger_1, finger_2, finger_3]
       ids: [1, 2, 3, 4, 5, 6]
