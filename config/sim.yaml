@@ -34,7 +34,7 @@
       min_angle: [-3.0, -3.0, -3.0, -0.2, -0.2, -0.2]
       max_angle: [3.0, 3.0, 3.0, 2.6, 2.6, 2.6]
     sensor:
-      filter_cutoff_hz: 30.0
+      filter_cutoff_hz: 0.0    # off: its lag delays contact (30 Hz: ~5 ms); the sim FSR noise is 0.5 LSB
       finger_1: {c: 0.0125, d: 1.35}
       finger_2: {c: 0.02, d: 1.22}
       finger_3: {c: 0.009, d: 1.45}
@@ -52,8 +52,13 @@
   ros__parameters:
     target_force: 2.0          # [N] squeeze to and hold
     contact_threshold: 0.3     # [N] RP-C7.6-ST trigger force
-    close_speed: 1.2           # [rad/s] finger closing ramp
+    close_speed: 1.0           # [rad/s] finger closing ramp (until the first touch)
     palm_mode: auto            # closed | half | open | auto (from object_size)
     object_size: 0.0           # [m] set by the caller for palm_mode auto; 0 = unknown
     open_angles_rad: [0.0, 0.0, 0.0]
     closed_angles_rad: [2.5, 2.5, 2.5]   # inside the driver's finger limits (max 2.6 rad)
+    # The simulated hand shares a loaded 2-core host with the tests: the driver was seen to
+    # publish joint_states without fingertip forces for up to ~70-100 ms (the simulator's
+    # sensor frames arriving late).  Fault on a stale stream only beyond that; the closing
+    # ramps already wait after sensor_pause_s (30 ms) without a fresh reading.
+    sensor_timeout: 0.15       # [s]

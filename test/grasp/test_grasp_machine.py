@@ -146,6 +146,24 @@ def test_preshape_commands_palm_once_and_opens_fingers() -> None:
     assert sum(c.palm_mode is not None for c in run.commands) == 1
 
 
+def test_preshaping_waits_for_readings_not_seen_yet() -> None:
+    # a grasp requested before the node has heard from the driver at all (its subscriptions
+    # still being matched): preshaping waits instead of faulting on an "infinitely old" stream
+    run = Run()
+    nothing = GraspInputs(
+        tuple(FingerInput(math.nan, False, None, responding=False) for _ in range(3)),  # type: ignore[arg-type]
+        math.inf, math.inf,
+    )
+    run.play([Row(0.00, nothing, GraspState.PRESHAPING, "grasp"),
+              Row(0.30, nothing, GraspState.PRESHAPING),
+              Row(0.40, inputs(), GraspState.PRESHAPING),
+              Row(0.51, inputs(), GraspState.CLOSING)])
+    # ... but a driver that never comes is still a fault, at the preshape timeout
+    run = Run()
+    run.play([Row(0.0, nothing, GraspState.PRESHAPING, "grasp"),
+              Row(P.preshape_timeout_s + 0.01, nothing, GraspState.FAULT)])
+
+
 def test_happy_path_fingers_wait_for_each_other_then_squeeze_and_hold() -> None:
     run = Run()
     t = to_closing(run)
@@ -199,9 +217,32 @@ def test_closing_ramp_speed_and_limits() -> None:
     goals = [g for c in run.commands for g in c.finger_goals if g is not None]
     assert run.ctl.machine.fingers[0].goal_a == pytest.approx(P.max_goal_lead_rad)
     assert max(goals) <= P.max_goal_lead_rad + 1e-9
-    # ... and once it has not moved for stall_time_s that counts as contact (the backup)
-    cmd = run.ctl.step(inputs(angles=angles), t + DT + P.stall_time_s + 0.01)
+    # ... and once its readings have shown no progress for stall_time_s that counts as
+    # contact (the backup); the time counted is the time the fresh readings cover
+    k = 22
+    while run.ctl.state is GraspState.CLOSING and k < 100:
+        cmd = run.ctl.step(inputs(angles=angles), t + DT * k)
+        k += 1
     assert cmd.state == "squeezing" and "stall" in (cmd.reason or "")
+    assert DT * (k - 1) >= P.stall_time_s - 1e-9
+
+
+def test_a_gap_in_the_readings_is_not_a_stall() -> None:
+    run = Run()
+    t = to_closing(run)
+    angles = [0.0, 0.0, 0.0]
+    run.ctl.step(inputs(angles=angles), t + DT)
+    # a loaded host delivers nothing for 0.5 s, then the same (old) positions arrive
+    cmd = run.ctl.step(inputs(angles=angles, age=0.0), t + DT + 0.5)
+    assert cmd.state == "closing"
+    # nor does a step without fresh readings count
+    quiet = GraspInputs(
+        tuple(FingerInput(0.0, False, a, angle_fresh=False) for a in angles),  # type: ignore[arg-type]
+        0.0,
+    )
+    for k in range(1, 40):
+        cmd = run.ctl.step(quiet, t + DT + 0.5 + k * DT)
+    assert cmd.state == "closing"
 
 
 # -- release -----------------------------------------------------------------------------------
@@ -314,7 +355,7 @@ def test_slip_bounded_by_the_advance_ceiling_then_lost() -> None:
     t, angles = to_holding(run)
     goals = list(angles)
     states = []
-    for _ in range(200):
+    for _ in range(400):  # the goal advances at most max_goal_rate_rad_s
         t += DT
         cmd = run.ctl.step(inputs((0.5, 0.5, 0.5), goals), t)  # force never comes back
         states.append(cmd.state)
@@ -348,6 +389,153 @@ def test_hold_timeout_releases_when_configured() -> None:
                   check=goals_are(0.0, 0.0, 0.0))])
 
 
+# -- the force loop: units, stiffness, anti wind-up, lost contact -----------------------------
+def to_squeezing(run: Run, contact: float = 0.5) -> tuple[float, list[float]]:
+    """Script: grasp, every finger touches at ``contact`` -> squeezing (force 1 N there)."""
+    t = to_closing(run)
+    t, angles = close_on_object(run, (contact,) * 3, t)
+    assert run.state is GraspState.SQUEEZING
+    return t, angles
+
+
+def squeeze(
+    run: Run, t: float, contact: list[float], seconds: float, *, rate_hz: float = 100.0,
+    k_true: float = 40.0, servo: Callable[[list[float], list[float]], list[float]] | None = None,
+    forces: Callable[[list[float]], list[float]] | None = None,
+    start: list[float] | None = None,
+) -> tuple[float, list[float], list[float]]:
+    """Run the squeeze against a linear contact ``F = 1 N + k_true * (angle - contact)``.
+
+    ``servo(goals, present)`` gives the next present angles (default: it follows at once);
+    the fingers start at ``start`` (default: the contact angles).  Returns the time, the
+    goals and the present angles.
+    """
+    present = list(start if start is not None else contact)
+    goals = list(present)
+    dt = 1.0 / rate_hz
+    for _ in range(round(seconds * rate_hz)):
+        t += dt
+        f = [1.0 + k_true * (present[i] - contact[i]) for i in range(3)]
+        if forces is not None:
+            f = forces(f)
+        cmd = run.ctl.step(inputs([max(x, 0.0) for x in f], present, age=0.0), t)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                goals[i] = g
+        present = servo(goals, present) if servo is not None else list(goals)
+    return t, goals, present
+
+
+def test_force_loop_gain_is_per_second_not_per_sample() -> None:
+    # the same squeeze sampled at 100 Hz and at 200 Hz moves the goal the same way in time
+    ends = {}
+    for rate in (100.0, 200.0):
+        run = Run(GraspController(P.with_changes(force_ramp_n_s=100.0)))
+        t, contact = to_squeezing(run)
+        _, goals, _ = squeeze(run, t, contact, 0.1, rate_hz=rate)
+        ends[rate] = goals[0] - contact[0]
+    assert ends[100.0] > 0.005
+    assert ends[200.0] == pytest.approx(ends[100.0], rel=0.1)
+
+
+def test_stiffness_estimate_takes_a_stiffer_contact_at_once_a_softer_one_gradually() -> None:
+    firm = P.with_changes(target_force_n=5.0, max_force_n=6.0)
+    run = Run(GraspController(firm))
+    t, contact = to_squeezing(run)
+    squeeze(run, t, contact, 1.0, k_true=120.0)  # three times the initial 40 N/rad
+    assert run.ctl.machine.fingers[0].k_est == pytest.approx(120.0, rel=0.15)
+    soft = Run()
+    t, contact = to_squeezing(soft)
+    t, goals, present = squeeze(soft, t, contact, 0.3, k_true=5.0)
+    k_early = soft.ctl.machine.fingers[0].k_est
+    assert 5.0 < k_early < 40.0  # on its way down, from above (the conservative side)
+    squeeze(soft, t, contact, 2.0, k_true=5.0, start=present)
+    assert soft.state is GraspState.HOLDING
+    assert soft.ctl.machine.fingers[0].k_est >= 5.0 * 0.9
+
+
+def test_goal_never_runs_ahead_of_a_lagging_servo_while_squeezing() -> None:
+    run = Run()
+    t, contact = to_squeezing(run)
+    seen = []
+
+    def slow(goals: list[float], present: list[float]) -> list[float]:  # 0.02 rad/s at most
+        seen.append(goals[0] - present[0])
+        return [p + max(min(g - p, 0.0002), -0.0002) for g, p in zip(goals, present, strict=True)]
+
+    t, goals, present = squeeze(run, t, contact, 1.0, servo=slow)
+    assert max(seen) <= P.max_goal_lead_rad + 1e-9
+    assert run.state is GraspState.SQUEEZING  # still on its way, not at a "ceiling"
+    assert all(f.mode.value == "squeeze" for f in run.ctl.machine.fingers)
+    # once the servo catches up there is no burst: the force ends on target
+    t, goals, present = squeeze(run, t, contact, 2.0, start=present)
+    assert run.state is GraspState.HOLDING
+    final = [1.0 + 40.0 * (present[i] - contact[i]) for i in range(3)]
+    assert all(abs(f - P.target_force_n) <= 0.1 * P.target_force_n for f in final)
+
+
+def test_a_finger_that_loses_contact_while_squeezing_closes_again() -> None:
+    run = Run()
+    t, contact = to_squeezing(run)
+    # finger 1's side of the object gives way by 0.05 rad: its force is gone (it used to be
+    # declared "at its ceiling" and the grasp held at 0 N); it must close again and squeeze
+    moved = [contact[0] + 0.05, contact[1], contact[2]]
+    modes: list[str] = []
+    states: list[str] = []
+
+    def record(f: list[float]) -> list[float]:
+        modes.append(run.ctl.machine.fingers[0].mode.value)
+        states.append(run.ctl.state.value)
+        return f
+
+    t, goals, present = squeeze(run, t, moved, 3.0, start=contact, forces=record)
+    assert "approach" in modes and "ceiling" not in modes
+    first = modes.index("approach")
+    assert set(states[first:modes.index("squeeze", first)]) == {"squeezing"}
+    assert run.state is GraspState.HOLDING
+    final = [1.0 + 40.0 * (present[i] - moved[i]) for i in range(3)]
+    assert all(abs(f - P.target_force_n) <= 0.1 * P.target_force_n for f in final), final
+
+
+def test_settled_only_once_the_servo_has_reached_its_goal() -> None:
+    run = Run()
+    t, contact = to_squeezing(run)
+    # the servo does not follow while the force loop asks for more: the goals run ahead
+    t, ahead, present = squeeze(run, t, contact, 0.3, servo=lambda g, p: p)
+    assert ahead[0] - present[0] > 0.004
+    # the readings now say "on target" with the servo short of its goal: the force predicted
+    # at the goal is too high, so the loop takes the goal back before anything settles
+    for _ in range(60):
+        t += DT
+        run.ctl.step(inputs((2.0, 2.0, 2.0), present, age=0.0), t)
+        for f in run.ctl.machine.fingers:
+            if f.mode.value == "settled":
+                assert abs(f.goal_a - f.present_a) <= 0.004
+    assert run.state is GraspState.HOLDING
+    assert all(f.goal_a < a - 0.004 for f, a in zip(run.ctl.machine.fingers, ahead, strict=True))
+
+
+def test_closing_ramp_waits_while_the_sensor_is_late() -> None:
+    run = Run()
+    t = to_closing(run)
+    cmd = run.ctl.step(inputs(age=0.0), t + DT)
+    assert cmd.finger_goals[0] is not None
+    late = inputs(fresh=False, age=P.sensor_pause_s + 0.01)
+    for k in range(2, 6):
+        cmd = run.ctl.step(late, t + k * DT)
+        assert cmd.state == "closing" and not cmd.has_goals
+    cmd = run.ctl.step(inputs(age=0.0), t + 6 * DT)
+    assert cmd.finger_goals[0] is not None
+
+
+def test_nothing_from_the_driver_for_the_link_timeout_faults() -> None:
+    run = Run()
+    t = to_closing(run)
+    quiet = GraspInputs(inputs().fingers, 0.0, P.link_timeout_s + 0.01)
+    cmd = run.ctl.step(quiet, t + DT)
+    assert cmd.state == "fault" and "no readings from the driver" in (cmd.reason or "")
+
+
 # -- faults ------------------------------------------------------------------------------------
 def test_stale_sensor_faults_and_freezes_goals_at_present_within_one_step() -> None:
     run = Run()
@@ -364,12 +552,15 @@ def test_stale_sensor_faults_and_freezes_goals_at_present_within_one_step() -> N
         ]
     )
     assert "stale" in (run.commands[-2].reason or "")
-    # the fault persists: a new grasp is refused with the reason, release too
+    # the fault persists: a new grasp is refused with the reason; a release is not, since
+    # opening needs no force sensing
     ok, msg = run.ctl.request_grasp(t + 0.1)
     assert not ok and "fault persists" in msg and "stale" in msg
     ok, msg = run.ctl.request_release(t + 0.1)
-    assert not ok and "fault persists" in msg
-    # once the stream is back, the fault clears and a grasp is accepted again
+    assert ok and run.ctl.state is GraspState.RELEASING
+    cmd = run.ctl.step(inputs(angles=present, fresh=False, age=0.2), t + 0.11)
+    assert cmd.state == "releasing" and cmd.finger_goals == (0.0, 0.0, 0.0)
+    # once the stream is back, a grasp is accepted again
     run.ctl.step(inputs(angles=present), t + 0.2)
     assert run.ctl.request_grasp(t + 0.21)[0]
 
@@ -384,6 +575,11 @@ def test_silent_servo_faults_holding_its_last_known_position() -> None:
               Row(t + 0.02 + P.servo_timeout_s, silent, GraspState.FAULT,
                   goals_are(0.25, 0.2, 0.25))])
     assert "finger_2 servo silent" in (run.commands[-1].reason or "")
+    # while the servo stays silent, neither a grasp nor a release moves the fingers
+    run.ctl.step(silent, t + 0.2)
+    ok, msg = run.ctl.request_release(t + 0.21)
+    assert not ok and "fault persists" in msg and "silent" in msg
+    assert not run.ctl.request_grasp(t + 0.21)[0]
 
 
 @pytest.mark.parametrize(("bits", "name"), [(0x20, "overload"), (0x04, "overheat")])

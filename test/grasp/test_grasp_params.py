@@ -58,7 +58,7 @@ def test_angle_vectors_are_checked_per_finger() -> None:
         ({"contact_threshold_n": 2.5}, ("contact_threshold_n", "target_force_n")),
         ({"max_force_n": 1.0}, ("max_force_n", "target_force_n")),
         ({"lost_force_n": 0.4}, ("lost_force_n", "contact_threshold_n")),
-        ({"hold_band_n": 0.1}, ("hold_band_n", "hold_tolerance_n")),
+        ({"hold_band_n": 0.05}, ("hold_band_n", "hold_tolerance_n")),
         ({"auto_half_max_size_m": 0.05}, ("auto_half_max_size_m", "auto_closed_max_size_m")),
         ({"preshape_timeout_s": 0.4}, ("preshape_timeout_s", "palm_settle_s")),
         ({"closing_timeout_s": 1.0}, ("closing_timeout_s", "closing_speed_rad_s")),

@@ -219,8 +219,13 @@ def run(args: argparse.Namespace) -> int:
                     line = scenario.status_line()
                     print("\r" + line if live else line, end="" if live else "\n", flush=True)
 
-                ready = scenario.wait(lambda: scenario.state == "idle" and scenario.height
-                                      is not None, 30, tick)
+                ready = scenario.wait(
+                    lambda: scenario.state == "idle"
+                    and scenario.height is not None
+                    and scenario.mode_pub.get_subscription_count() > 0,  # kinematics listens
+                    30,
+                    tick,
+                )
                 results.append(StepResult("start", ready, "driver active, grasp idle"
                                           if ready else "stack did not come up in 30 s", 0.0))
                 if ready:

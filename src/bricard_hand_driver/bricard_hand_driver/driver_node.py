@@ -55,9 +55,14 @@ DRIVER_PARAMS = [
     Param("sensor_stale_timeout", 0.1, "sensor data older than this is stale [s]", 0.01, 5.0),
     Param("frame_prefix", "", "prefix of the fingertip frame ids (e.g. 'left_')"),
     Param("servos.names", list(names.SERVO_NAMES), "servo names", read_only=True),
-    Param("servos.ids", [1, 2, 3, 4, 5, 6], "bus IDs, in the order of servos.names"),
-    Param("servos.min_angle", [-3.0] * 3 + [-0.2] * 3, "lowest goal per servo [rad]"),
-    Param("servos.max_angle", [3.0] * 3 + [2.6] * 3, "highest goal per servo [rad]"),
+    # Read-only: the goal limits are the driver's last line of defence; a run-time change
+    # would be accepted but never applied (they are read at start), so it is refused.
+    Param("servos.ids", [1, 2, 3, 4, 5, 6], "bus IDs, in the order of servos.names",
+          read_only=True),
+    Param("servos.min_angle", [-3.0] * 3 + [-0.2] * 3, "lowest goal per servo [rad]",
+          read_only=True),
+    Param("servos.max_angle", [3.0] * 3 + [2.6] * 3, "highest goal per servo [rad]",
+          read_only=True),
 ]
 
 
@@ -269,7 +274,7 @@ class DriverNode(LifecycleNode):
                 self.io.enable_torque()
                 response.message = "torque on; goals set to the present positions"
             else:
-                self.io.relax()
+                self.io.disable_torque()  # refuses while the bus is gone: no false success
                 response.message = "torque off: servos relaxed"
             response.success = True
         except HandError as exc:
@@ -281,9 +286,19 @@ class DriverNode(LifecycleNode):
         if self.io is None:
             response.success, response.message = False, "the driver is not configured"
             return response
-        self.io.stop()
+        held = self.io.stop()  # never raises: a stop must not take the node down
         self._stop_event_pub.publish(Empty())  # so the grasp controller stops its sequence
-        response.success, response.message = True, "stopped: every servo holds its position"
+        if held:
+            response.success, response.message = True, "stopped: every servo holds its position"
+        elif not self.io.servo_connected:
+            response.success, response.message = False, (
+                "stop not written: the servo bus is disconnected; the servos keep their last "
+                "goals and are held where they are when it returns")
+        elif not self.io.torque_on:
+            response.success, response.message = True, "torque is off: no servo is driven"
+        else:
+            response.success = False
+            response.message = f"stop not written: {self.io.stats.last_error}"
         self.get_logger().info(response.message)
         return response
 

@@ -2,9 +2,10 @@
 
 It feeds the pure grasp machine (:mod:`bricard_hand_driver.grasp`) with what the driver
 publishes (finger angles and loads from joint_states, forces from finger_N/force, servo error
-bits from /diagnostics), steps it the moment a new force sample arrives (and on a timer, so
-timeouts and a silent stream are noticed), and publishes its commands: finger goals on
-servo/targets, the palm preset on palm/mode_cmd, the state on grasp/state (latched).
+bits from /diagnostics), steps it the moment a bus cycle's set of fingertip forces is complete
+(and on a timer, so timeouts and a silent stream are noticed), and publishes its commands:
+finger goals on servo/targets, the palm preset on palm/mode_cmd, the state on grasp/state
+(latched).
 
 Services: ``grasp``, ``release`` (std_srvs/Trigger) and ``grasp/stop`` (stop the grasp
 sequence, fingers held where they are).  The hand-wide ``stop`` belongs to the driver; when it
@@ -17,6 +18,7 @@ reason; a running grasp keeps the parameters it started with.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import threading
 import time
@@ -36,6 +38,7 @@ from bricard_hand_msgs_py.params import Param, declare_all
 from bricard_hand_msgs_py.runtime import run_node
 
 from .grasp import FingerInput, GraspController, GraspInputs, GraspParams
+from .grasp.machine import ACTIVE_STATES
 from .grasp.params import PARAM_SPECS
 
 #: ROS parameter names of the grasp fields the issue and README name; others keep their field
@@ -54,6 +57,12 @@ ALIASES = {
     "servo_timeout_s": "servo_timeout",
 }
 FIELD_OF = {ros: field for field, ros in ALIASES.items()}
+#: A finger servo counts as not responding (and the machine's servo_timeout runs) when the
+#: driver's newest joint_states leaves it out (the driver publishes fresh readings only), or
+#: when joint_states has stopped altogether: no newer than this behind the fingertip forces,
+#: on the driver's clock.  Generous, because on a loaded host one topic can be delivered
+#: tens of milliseconds behind another; a single silent servo is caught by the first rule.
+JOINTS_SLACK_S = 0.25
 NODE_PARAMS = [
     Param("step_rate", 100.0, "grasp machine step rate without new samples [Hz]", 10.0, 1000.0),
     Param("stall_torque", 1.9, "servo torque at full load, for effort -> load [N m]", 0.1, 100.0),
@@ -93,22 +102,39 @@ class GraspNode(Node):
         self.controller = GraspController(self.params, time.monotonic())
         n = len(names.FINGER_SERVOS)
         self._force = [math.nan] * n
-        self._force_at = [-math.inf] * n
         self._force_new = [False] * n
         self._angle: list[float | None] = [None] * n
         self._load = [0.0] * n
         self._angle_new = [False] * n
         self._error_bits = [0] * n
+        # Driver-clock stamps (header stamps of the bus cycle that produced a reading): the
+        # sensor age the machine sees is a difference of these, so a loaded host that
+        # delivers late (or a driver cycle that ran late) does not make the sensor look
+        # stalled.  Ages are measured against the cycle *before* the newest one seen, so the
+        # rest of the newest cycle's messages may still be on their way.  _arrival is this
+        # node's clock (for the link timeout).
+        self._cycle_newest = self._cycle_previous = -math.inf
+        self._stamp_joints = -math.inf
+        self._missing = [True] * n  # absent from the newest joint_states: did not answer
+        self._stamp_force = [-math.inf] * n
+        self._arrival = -math.inf
         self._state = ""
 
         self._targets_pub = self.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
         self._mode_pub = self.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
         self._state_pub = self.create_publisher(String, names.GRASP_STATE, qos.LATCHED)
+        # The readings are taken newest-only (the public STATE profile with a history of one):
+        # a controller acts on the latest cycle, and on a loaded host a queue of old cycles
+        # would only add their age to every reaction (measured: 50-100 ms, and joint_states
+        # falling behind the forces).  The machine integrates over the time a sample stands
+        # for, so a skipped cycle costs nothing.
+        latest = copy.copy(qos.STATE)
+        latest.depth = 1
         for i, topic in enumerate(names.FINGER_FORCES):
             self.create_subscription(
-                WrenchStamped, topic, lambda m, i=i: self._on_force(i, m), qos.STATE
+                WrenchStamped, topic, lambda m, i=i: self._on_force(i, m), latest
             )
-        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos.STATE)
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, latest)
         self.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS
         )
@@ -146,14 +172,34 @@ class GraspNode(Node):
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_force(self, i: int, msg: WrenchStamped) -> None:
+        # The driver publishes the three fingertips of one bus cycle back to back: step once
+        # the set is complete (the machine's gains are per second, so stepping three times a
+        # cycle bought nothing but load on this node and three goal writes per cycle on the
+        # bus).  A finger whose message is late or lost is picked up by the next step.  A force
+        # crossing the contact threshold is stepped at once: that step stops the closing ramp.
+        force = float(msg.wrench.force.z)
         with self._lock:
-            self._force[i] = float(msg.wrench.force.z)
-            self._force_at[i] = time.monotonic()
+            threshold = self.controller.machine.params.contact_threshold_n
+            touch = force >= threshold > self._force[i] or (
+                math.isnan(self._force[i]) and force >= threshold
+            )
+            self._force[i] = force
+            self._arrival = time.monotonic()
+            stamp = self._cycle(msg.header)
+            self._stamp_force[i] = max(self._stamp_force[i], stamp)
             self._force_new[i] = True
-        self._step()
+            complete = all(self._force_new)
+        if (complete or touch) and self.controller.state in ACTIVE_STATES:
+            self._step()  # idle, empty, lost, fault: the timer's steps are enough
 
     def _on_joints(self, msg: JointState) -> None:
         with self._lock:
+            stamp = self._cycle(msg.header)
+            self._arrival = time.monotonic()
+            if stamp < self._stamp_joints:
+                return  # an older cycle than one already seen
+            self._stamp_joints = stamp
+            self._missing = [True] * len(self._missing)
             for name, pos, effort in zip(
                 msg.name, msg.position, msg.effort or [0.0] * len(msg.name), strict=False
             ):
@@ -162,6 +208,14 @@ class GraspNode(Node):
                     self._angle[i] = float(pos)
                     self._load[i] = abs(float(effort)) / self._stall_torque
                     self._angle_new[i] = True
+                    self._missing[i] = False
+
+    def _cycle(self, header: Any) -> float:
+        """The message's bus-cycle stamp; keeps the newest two cycles seen (under the lock)."""
+        stamp = _stamp(header)
+        if stamp > self._cycle_newest:
+            self._cycle_previous, self._cycle_newest = self._cycle_newest, stamp
+        return stamp
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -176,20 +230,29 @@ class GraspNode(Node):
     def _step(self) -> None:
         with self._lock:
             now = time.monotonic()
+            ref = self._cycle_previous if self._cycle_previous > -math.inf else self._cycle_newest
+            joints_flowing = _age(ref, self._stamp_joints) <= JOINTS_SLACK_S
             fingers = tuple(
                 FingerInput(
                     force_n=self._force[i],
                     force_fresh=self._force_new[i],
                     angle_rad=self._angle[i],
                     load=self._load[i],
-                    responding=self._angle_new[i],
+                    responding=joints_flowing and not self._missing[i],
                     error_bits=self._error_bits[i],
+                    angle_fresh=self._angle_new[i],
                 )
                 for i in range(len(names.FINGER_SERVOS))
             )
             self._force_new = [False] * len(fingers)
             self._angle_new = [False] * len(fingers)
-            inputs = GraspInputs(fingers, sensor_age_s=now - min(self._force_at))
+            inputs = GraspInputs(
+                fingers,
+                # the freshest fingertip: the three come from one board frame, so one topic
+                # delivered late (seen: 80 ms behind another) is not a stalled board
+                sensor_age_s=_age(ref, max(self._stamp_force)),
+                link_age_s=now - self._arrival,
+            )
             commands = self.controller.step(inputs, now)
         goals = [(n, g) for n, g in zip(names.FINGER_SERVOS, commands.finger_goals, strict=True)
                  if g is not None]
@@ -235,6 +298,19 @@ class GraspNode(Node):
             ok, message = self.controller.request_stop(time.monotonic())
         self.get_logger().info(f"hand-wide stop: {message}")
         self._step()
+
+
+def _stamp(header: Any) -> float:
+    """A header stamp [s] on the driver's clock; the arrival time if it carries none."""
+    stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
+    return stamp if stamp > 0.0 else time.time()
+
+
+def _age(ref: float, stamp: float) -> float:
+    """How much older ``stamp`` is than the reference cycle (inf: never seen)."""
+    if math.isinf(stamp) or math.isinf(ref):
+        return math.inf
+    return max(ref - stamp, 0.0)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -6,9 +6,13 @@ driver promises:
 - activation writes every goal equal to the present position *before* torque goes on, so the
   hand never jumps; a servo found outside its configured limits refuses activation;
 - a target outside a servo's configured limits is refused whole (never clamped);
-- a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held;
+- a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held:
+  goals for any servo of that group are refused until it answers again;
+- a hold (stop, a lost servo's group, a reconnect) is the measured position clamped into the
+  configured limits, so a servo forced past a limit is held at the limit, never beyond it;
 - when the servo port vanishes the cycle keeps running, reconnects when it comes back, and
-  re-reads positions (and makes them the goals) before writing anything else.
+  re-reads positions (and makes them the goals) before writing anything else; what was read
+  before the loss is marked stale (``fresh=False``) so it is never published as new.
 
 The ROS node calls :meth:`cycle` from a timer and publishes the :class:`CycleResult`.
 """
@@ -17,7 +21,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from .errors import ConfigurationError, HandError, TransportError
 from .feetech.bus import FeetechBus, Miss, ServoState
@@ -95,6 +99,7 @@ class HandIO:
         self._servo_connected = False
         self._next_reconnect = 0.0
         self._names = {s.servo_id: s.name for s in hand.servos}
+        self._limits = {s.servo_id: (s.min_ticks, s.max_ticks) for s in hand.servos}
         self._groups = {
             s.servo_id: s.name.split("_")[0] for s in hand.servos
         }  # palm_1 -> "palm", finger_2 -> "finger"
@@ -117,6 +122,10 @@ class HandIO:
             baudrate=s.sensor_baud,
             stale_after_s=s.sensor_stale_s,
             handshake_timeout_s=s.sensor_handshake_s,
+            # Reconnect at the servo bus's pace (default 0.5 s / 0.25 s), so the board is back
+            # well within 1 s of its port reappearing, even when a noisy line costs an INFO.
+            reopen_interval_s=s.reconnect_interval_s,
+            identify_interval_s=0.1,
         )
         try:
             sensor.connect()
@@ -185,6 +194,24 @@ class HandIO:
                 except HandError as exc:
                     self.stats.last_error = f"relax: {exc}"
 
+    def disable_torque(self) -> None:
+        """Relax every servo now (the torque_enable service); HandError if it cannot.
+
+        Unlike :meth:`relax` (best effort, for shutdown) this refuses while the bus is
+        disconnected, so a caller is never told the servos relaxed when they still hold.
+        """
+        with self._lock:
+            if self.bus is None or not self._servo_connected:
+                raise HandError("the servo bus is disconnected: torque unchanged, the servos "
+                                "keep holding")
+            self.torque_on = False  # from here on no goal is written, whatever happens below
+            try:
+                self.bus.write_torque_enable(self.hand.ids, False)
+            except HandError as exc:
+                if isinstance(exc, TransportError):
+                    self._lost_bus(exc)  # the reconnect writes torque off again
+                raise HandError(f"torque off may not have reached every servo: {exc}") from exc
+
     def enable_torque(self) -> None:
         """Goals to the present positions, then torque on (as activate, on a running hand)."""
         with self._lock:
@@ -222,9 +249,13 @@ class HandIO:
                     raise GoalRejectedError("torque is off: enable it (torque_enable) first")
                 if not self._servo_connected:
                     raise GoalRejectedError("the servo bus is disconnected; waiting for it")
-                lost = [self._names[i] for i in goals if self._names[i] in self.stats.lost_servos]
-                if lost:
-                    raise GoalRejectedError(f"no feedback from {', '.join(lost)}: holding")
+                lost_groups = {self._groups[i] for i, n in self._names.items()
+                               if n in self.stats.lost_servos}
+                held = sorted({self._groups[i] for i in goals} & lost_groups)
+                if held:
+                    lost = ", ".join(sorted(self.stats.lost_servos))
+                    raise GoalRejectedError(
+                        f"no feedback from {lost}: the {'/'.join(held)} group is held")
             except GoalRejectedError:
                 self.stats.goals_rejected += 1
                 raise
@@ -232,13 +263,31 @@ class HandIO:
             self._write_goals(goals)
             return goals
 
-    def stop(self) -> None:
-        """Stop all motion now: every goal becomes the last measured position."""
+    def stop(self) -> bool:
+        """Stop all motion now: every goal becomes the last measured position.
+
+        Returns whether the hold reached the servos (False while the bus is disconnected or
+        the torque is off; a reconnect holds the re-read positions anyway).  Never raises.
+        """
         with self._lock:
-            hold = {i: r for i, r in self._present_ticks().items()}
+            hold = self._hold(self._present_ticks())
             self._goals.update(hold)
-            if self.active and self.torque_on and self._servo_connected:
+            if not (self.active and self.torque_on and self._servo_connected):
+                return False
+            try:
                 self._write_goals(hold)
+            except (GoalRejectedError, ValueError) as exc:
+                self.stats.last_error = f"stop: {exc}"
+                return False
+            return True
+
+    def _hold(self, ticks: Mapping[int, int]) -> dict[int, int]:
+        """Hold goals for measured positions, clamped into the configured limits."""
+        out = {}
+        for sid, t in ticks.items():
+            low, high = self._limits[sid]
+            out[sid] = min(max(t, low), high)
+        return out
 
     def _present_ticks(self) -> dict[int, int]:
         return {i: rad_to_ticks(r.position) for i, r in self._readings.items()}
@@ -319,11 +368,11 @@ class HandIO:
                 self.stats.lost_servos.add(name)
                 self.stats.last_error = f"feedback lost from {name}"
                 group = self._groups[sid]
-                hold = {
+                hold = self._hold({
                     i: g
                     for i, g in self._present_ticks().items()
                     if self._groups[i] == group and i != sid
-                }
+                })
                 if hold and self.active and self.torque_on:
                     self._goals.update(hold)
                     try:
@@ -338,6 +387,10 @@ class HandIO:
             self.stats.servo_disconnects += 1
         self._servo_connected = False
         self.stats.last_error = f"servo bus: {exc}"
+        # What was read before the loss is no longer fresh: it must not be published as if
+        # it had been read this cycle (joint_states, palm/state) while the port is gone.
+        for sid, reading in self._readings.items():
+            self._readings[sid] = replace(reading, velocity=0.0, fresh=False)
         if self.bus is not None:
             self.bus.close()
 
@@ -353,11 +406,14 @@ class HandIO:
                 raise HandError("not every servo answered after reconnecting")
             self._readings.clear()
             self._update_readings(states)
-            self._goals = {i: st.position for i, st in states.items()}  # type: ignore[union-attr]
+            positions = {i: st.position for i, st in states.items()}  # type: ignore[union-attr]
+            self._goals = self._hold(positions)
             self._servo_connected = True
             if self.active and self.torque_on:
                 self.bus.sync_write_goals(self._goals)
                 self.bus.write_torque_enable(self.hand.ids, True)
+            elif self.active:  # relaxed (or a relax that may not have reached every servo)
+                self.bus.write_torque_enable(self.hand.ids, False)
         except (HandError, ValueError) as exc:
             self.stats.last_error = f"reconnect: {exc}"
             self._servo_connected = False

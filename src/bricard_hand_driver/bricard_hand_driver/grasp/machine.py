@@ -44,6 +44,16 @@ __all__ = [
 ]
 
 _MAX_DT_S = 0.1  # a step gap longer than this (a stalled node) is not integrated further
+_MAX_SAMPLE_DT_S = 0.05  # nor is a force sample standing for longer than this
+# Online stiffness estimate (see docs/grasp.md): a secant of force over present angle, taken
+# only while the finger advances, over at least this much travel ...
+_K_WINDOW_RAD = 0.01
+# ... and this much force change (or, on a soft object, this much travel) so that sensor
+# noise does not make the estimate.
+_K_MIN_DF_N = 0.2
+_K_LONG_WINDOW_RAD = 0.04
+_K_SOFTEN = 0.5  # a softer measurement moves the estimate this fraction of the way
+_SETTLED_LEAD_RAD = 0.004  # a settled finger's servo is within ~3 ticks of its goal
 _FINGERS = range(3)
 
 #: Feetech status byte bits (servo register 65 and every status packet's ERROR byte).
@@ -114,6 +124,11 @@ class FingerInput:
     contact count and the force loop only act on fresh samples).  ``angle_rad`` is the
     servo's present position (None if it did not answer); ``load`` its present load as a
     fraction of full torque (sign ignored); ``error_bits`` its status byte.
+
+    ``responding``: the servo answered in the newest bus cycle the caller has seen, so a
+    host that is merely late delivering the readings does not look like a silent servo.
+    ``angle_fresh``: ``angle_rad`` and ``load`` are a new reading since the last step (the
+    stall and load backups count fresh readings only); None means "same as responding".
     """
 
     force_n: float
@@ -122,14 +137,27 @@ class FingerInput:
     load: float = 0.0
     responding: bool = True
     error_bits: int = 0
+    angle_fresh: bool | None = None
+
+    @property
+    def fresh_angle(self) -> bool:
+        fresh = self.responding if self.angle_fresh is None else self.angle_fresh
+        return fresh and _finite(self.angle_rad)
 
 
 @dataclass(frozen=True, slots=True)
 class GraspInputs:
-    """Everything the machine reads in one step: three fingers and the sensor stream age."""
+    """Everything the machine reads in one step: three fingers and two ages.
+
+    ``sensor_age_s``: how old the stalest fingertip sample is, measured on the driver's clock
+    (the newest bus cycle seen minus the newest cycle that carried that sample), so that a
+    late delivery does not count as a stalled sensor.  ``link_age_s``: how long ago anything
+    at all arrived from the driver, on the caller's clock.
+    """
 
     fingers: tuple[FingerInput, FingerInput, FingerInput]
     sensor_age_s: float
+    link_age_s: float = 0.0
 
     def __post_init__(self) -> None:
         if len(self.fingers) != 3:
@@ -165,19 +193,25 @@ class FingerTrack:
     goal_a: float | None = None  # last commanded advance [rad]
     last_seen: float | None = None  # when the servo last answered [s]
     force_n: float = 0.0  # last fresh force sample [N]
+    sample_t: float | None = None  # when the last fresh force sample arrived [s]
+    sample_dt: float = 0.0  # time it covers: since the sample before it (bounded) [s]
     contact_count: int = 0
     load_count: int = 0
     contact_kind: str | None = None  # "force", "load" or "stall"
     contact_a: float | None = None
     had_force: bool = False  # force crossed the contact threshold during this grasp
+    touched: bool = False  # a first touch was seen: approach at touch speed from now on
+    angle_t: float | None = None  # when the last fresh servo reading arrived [s]
+    angle_dt: float = 0.0  # time it covers: since the reading before it (bounded) [s]
     stall_ref_a: float = 0.0
-    stall_ref_t: float = 0.0
+    stall_s: float = 0.0  # time the fresh readings have shown no progress [s]
     setpoint_n: float = 0.0
-    k_est: float = 0.0  # N per rad of goal
+    k_est: float = 0.0  # N per rad of servo angle
     k_ref_a: float | None = None
     k_ref_f: float = 0.0
-    settle_count: int = 0
-    blocked_count: int = 0
+    settle_since: float | None = None  # on target since [s]
+    blocked_since: float | None = None  # held back by a ceiling while short, since [s]
+    off_count: int = 0  # consecutive fresh samples without contact force while squeezing
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,6 +232,7 @@ class GraspMachine:
     lost_since: float | None = None
     fault_active: bool = False  # the fault condition was still present at the last step
     fault_detail: str = ""  # what that condition was
+    fault_in_servos: bool = False  # it involves a servo or the driver (not only the sensor)
 
 
 # -- helpers -----------------------------------------------------------------------------------
@@ -309,8 +344,12 @@ def request_grasp(
 
 
 def request_release(m: GraspMachine, now: float) -> tuple[GraspMachine, bool, str]:
-    """Open the fingers; refused only while a fault condition is still present."""
-    if m.state is GraspState.FAULT and m.fault_active:
+    """Open the fingers; refused only while a servo (or driver) fault is still present.
+
+    A stale fingertip sensor alone does not stop the hand from opening: releasing needs no
+    force sensing (and ignores the sensor), so the object can be let go while it is out.
+    """
+    if m.state is GraspState.FAULT and m.fault_active and m.fault_in_servos:
         return m, False, f"release refused: fault persists: {m.fault_detail}"
     if m.state is GraspState.RELEASING:
         return m, True, "already releasing"
@@ -345,28 +384,51 @@ def _observe(m: GraspMachine, inputs: GraspInputs, now: float) -> GraspMachine:
     tracks = []
     for i, (f, x) in enumerate(zip(m.fingers, inputs.fingers, strict=True)):
         present, seen = f.present_a, f.last_seen
+        angle_t, angle_dt = f.angle_t, f.angle_dt
         if x.responding and _finite(x.angle_rad):
             present = _advance(m.params, i, float(x.angle_rad))  # type: ignore[arg-type]
             seen = now
-        force = f.force_n
+        if x.fresh_angle:
+            angle_dt = 0.0 if angle_t is None else min(max(now - angle_t, 0.0), _MAX_SAMPLE_DT_S)
+            angle_t = now
+        force, sample_t, sample_dt = f.force_n, f.sample_t, f.sample_dt
         if x.force_fresh and _finite(x.force_n):
             force = float(x.force_n)
-        tracks.append(replace(f, present_a=present, last_seen=seen, force_n=force))
+            # the loop integrates over the time a sample stands for, so its gains are per
+            # second whatever the sample rate; a gap (stalled stream) is not integrated
+            sample_dt = 0.0 if sample_t is None else min(max(now - sample_t, 0.0), _MAX_SAMPLE_DT_S)
+            sample_t = now
+        tracks.append(replace(
+            f, present_a=present, last_seen=seen, force_n=force, sample_t=sample_t,
+            sample_dt=sample_dt, angle_t=angle_t, angle_dt=angle_dt,
+        ))
     return _set_fingers(m, tracks)
 
 
 def _fault_reason(m: GraspMachine, inputs: GraspInputs, now: float, sensor: bool) -> str | None:
     p = m.params
+    # While preshaping, a stream not seen at all yet (a node just started, its subscriptions
+    # still being matched) is waited for, not a fault: closing needs every finger seen open
+    # anyway, and the preshape timeout catches a driver that never comes.
+    waiting = m.state is GraspState.PRESHAPING
     for i, (f, x) in enumerate(zip(m.fingers, inputs.fingers, strict=True)):
         bits = int(x.error_bits) & p.error_mask
         if bits:
             return f"finger_{i + 1} servo error 0x{bits:02X} ({_bits(bits)})"
+        if waiting and f.present_a is None:
+            continue
         if f.last_seen is not None and now - f.last_seen > p.servo_timeout_s:
             return (
                 f"finger_{i + 1} servo silent for {1000 * (now - f.last_seen):.0f} ms "
                 f"(limit {1000 * p.servo_timeout_s:.0f} ms)"
             )
-    if sensor:
+    link = inputs.link_age_s
+    if not (waiting and link == math.inf) and (not _finite(link) or link > p.link_timeout_s):
+        return (
+            f"no readings from the driver for {1000 * link:.0f} ms "
+            f"(limit {1000 * p.link_timeout_s:.0f} ms)"
+        )
+    if sensor and not (waiting and inputs.sensor_age_s == math.inf):
         age = inputs.sensor_age_s
         if not _finite(age) or age > p.sensor_timeout_s:
             return (
@@ -414,8 +476,8 @@ def _enter(m: GraspMachine, now: float) -> tuple[GraspMachine, Goals, str | None
             tracks.append(
                 replace(
                     f, mode=FingerMode.APPROACH, goal_a=start, contact_count=0, load_count=0,
-                    contact_kind=None, contact_a=None, had_force=False, stall_ref_a=start,
-                    stall_ref_t=now,
+                    contact_kind=None, contact_a=None, had_force=False, touched=False,
+                    stall_ref_a=start, stall_s=0.0, k_est=0.0, k_ref_a=None,
                 )
             )
             goals[i] = _goal_angle(p, i, start)
@@ -427,7 +489,7 @@ def _enter(m: GraspMachine, now: float) -> tuple[GraspMachine, Goals, str | None
                 f = replace(
                     f, mode=FingerMode.SQUEEZE, setpoint_n=max(min(f.force_n, m.target_n), 0.0),
                     k_est=f.k_est or p.contact_stiffness_n_per_rad, k_ref_a=f.present_a,
-                    k_ref_f=f.force_n, settle_count=0, blocked_count=0,
+                    k_ref_f=f.force_n, settle_since=None, blocked_since=None, off_count=0,
                 )
             tracks.append(f)
         m = _set_fingers(m, tracks)
@@ -486,12 +548,20 @@ def _closing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Pha
         count = f.contact_count
         if x.force_fresh:
             count = count + 1 if f.force_n >= p.contact_threshold_n else 0
-        load_count = f.load_count + 1 if abs(x.load) >= p.contact_load_threshold else 0
-        stall_ref_a, stall_ref_t = f.stall_ref_a, f.stall_ref_t
-        if abs(a - stall_ref_a) > p.stall_tolerance_rad:
-            stall_ref_a, stall_ref_t = a, now
+        # The backups judge fresh servo readings only: a gap in the readings (a loaded
+        # host) is neither a load sample nor time spent not moving.
+        fresh_angle = x.fresh_angle
+        load_count, stall_ref_a, stall_s = f.load_count, f.stall_ref_a, f.stall_s
+        if fresh_angle:
+            load_count = load_count + 1 if abs(x.load) >= p.contact_load_threshold else 0
+            if abs(a - stall_ref_a) > p.stall_tolerance_rad:
+                stall_ref_a, stall_s = a, 0.0
+            else:  # time covered by readings, not by the gaps between them
+                stall_s += f.angle_dt
         goal = f.goal_a if f.goal_a is not None else a
-        stalled = goal - a > p.stall_tolerance_rad and now - stall_ref_t >= p.stall_time_s
+        stalled = (
+            fresh_angle and goal - a > p.stall_tolerance_rad and stall_s >= p.stall_time_s
+        )
         kind = None
         if count >= p.contact_samples:
             kind = "force"
@@ -514,23 +584,25 @@ def _closing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Pha
             goals[i] = _goal_angle(p, i, hold)
         elif count > 0:
             # a first sample over the threshold: stop where the finger is while the next
-            # samples confirm it, so the confirmation delay does not push into the object
+            # samples confirm it, so the confirmation delay does not push into the object;
+            # from now on this finger closes at the touch speed only
             new_goal = min(goal, _clamp_a(p, i, a))
             tracks[i] = replace(
                 f, goal_a=new_goal, contact_count=count, load_count=load_count,
-                stall_ref_a=a, stall_ref_t=now,
+                stall_ref_a=a, stall_s=0.0, touched=True,
             )
             if new_goal != goal:
                 goals[i] = _goal_angle(p, i, new_goal)
         else:
             # ramp on, but never more than max_goal_lead_rad ahead of the finger (a slow or
             # blocked servo must not wind the goal up) and never backwards
-            new_goal = max(
-                goal, min(goal + p.closing_speed_rad_s * dt, travel, a + p.max_goal_lead_rad)
-            )
+            speed = p.touch_speed_rad_s if f.touched else p.closing_speed_rad_s
+            if inputs.sensor_age_s > p.sensor_pause_s:
+                speed = 0.0  # no fresh fingertip reading: do not close blind
+            new_goal = max(goal, min(goal + speed * dt, travel, a + p.max_goal_lead_rad))
             tracks[i] = replace(
                 f, goal_a=new_goal, contact_count=count, load_count=load_count,
-                stall_ref_a=stall_ref_a, stall_ref_t=stall_ref_t,
+                stall_ref_a=stall_ref_a, stall_s=stall_s,
             )
             if new_goal != goal:
                 goals[i] = _goal_angle(p, i, new_goal)
@@ -579,57 +651,140 @@ def _advance_ceiling(p: GraspParams, i: int, f: FingerTrack) -> float:
     return min(p.travels_rad[i], contact + p.max_squeeze_advance_rad)
 
 
+def _update_stiffness(p: GraspParams, f: FingerTrack, a: float) -> FingerTrack:
+    """Refresh ``k_est`` from this fresh sample: force change over present-angle change.
+
+    Used conservatively: the estimate only ever matters as the divisor that turns a force
+    error into goal speed, and an estimate that is too high only makes the loop slower, one
+    that is too low makes it overshoot.  So a stiffer measurement is taken at once, a softer
+    one only part of the way; measurements are taken on the loading branch only (while the
+    finger advances), over at least ``_K_WINDOW_RAD`` and a force change above the sensor
+    noise; the result is bounded to [k0/20, 20 k0].
+    """
+    force = f.force_n
+    k0 = p.contact_stiffness_n_per_rad
+    k = f.k_est or k0
+    if f.k_ref_a is None or a < f.k_ref_a - _K_WINDOW_RAD:
+        return replace(f, k_est=k, k_ref_a=a, k_ref_f=force)  # new reference (or backed off)
+    da, df = a - f.k_ref_a, force - f.k_ref_f
+    if da < _K_WINDOW_RAD or (abs(df) < _K_MIN_DF_N and da < _K_LONG_WINDOW_RAD):
+        return replace(f, k_est=k)
+    measured = df / da
+    if measured > k:
+        k = measured
+    elif measured > 0.0:
+        k += _K_SOFTEN * (measured - k)
+    k = min(max(k, k0 / 20.0), k0 * 20.0)
+    return replace(f, k_est=k, k_ref_a=a, k_ref_f=force)
+
+
 def _regulate(
-    p: GraspParams, i: int, f: FingerTrack, x: FingerInput, target: float
+    p: GraspParams, i: int, f: FingerTrack, x: FingerInput, target: float, now: float
 ) -> tuple[FingerTrack, float | None]:
     """One force-loop update on a fresh sample: returns the track and a new goal (or None).
 
-    The goal moves by ``gain * error / stiffness`` (an integral action on the goal, so the
-    servo's own compliance does not leave a steady error), capped per sample, smaller near
-    the target, never further than ``max_goal_lead_rad`` ahead of the present angle and never
-    beyond the advance, travel or load ceilings.
+    Integral action on the goal, in physical units: the goal moves at
+    ``force_gain_per_s * (setpoint - F) / k_est`` rad/s over the time the sample stands for,
+    bounded to ``max_goal_rate_rad_s``.  Anti wind-up: the goal never runs more than
+    ``max_goal_lead_rad`` ahead of (or behind) the present angle, the integration simply
+    pauses there while the servo catches up; and never beyond the advance, travel or load
+    ceilings.  A finger whose force is gone goes back to approaching.
     """
     force = f.force_n
     a = f.present_a if f.present_a is not None else (f.goal_a or 0.0)
     goal = f.goal_a if f.goal_a is not None else a
-    k = f.k_est or p.contact_stiffness_n_per_rad
-    # Refresh the stiffness estimate from force change over position change.
-    k_ref_a, k_ref_f = f.k_ref_a, f.k_ref_f
-    if k_ref_a is None:
-        k_ref_a, k_ref_f = a, force
-    elif abs(a - k_ref_a) >= 0.01:
-        measured = (force - k_ref_f) / (a - k_ref_a)
-        if measured > 0:
-            k0 = p.contact_stiffness_n_per_rad
-            k = min(max(0.5 * k + 0.5 * measured, k0 / 20.0), k0 * 20.0)
-        k_ref_a, k_ref_f = a, force
-    error = f.setpoint_n - force
-    cap = p.max_goal_step_rad
-    if abs(target - force) <= p.slow_band_fraction * target:
-        cap *= p.slow_step_factor
-    delta = min(max(p.force_gain * error / k, -cap), cap)
+    off = f.off_count + 1 if force < p.lost_force_n else 0
+    if off >= p.contact_samples:
+        # contact lost while squeezing (it backed off too far, or the object moved): close
+        # again, slowly, from where the finger is, instead of calling it a ceiling
+        start = min(max(goal, a), a + p.max_goal_lead_rad)
+        start = min(start, _advance_ceiling(p, i, f))
+        track = replace(
+            f, mode=FingerMode.APPROACH, goal_a=start, touched=True, contact_count=0,
+            off_count=0, settle_since=None, blocked_since=None, k_ref_a=None,
+        )
+        return track, (start if abs(start - goal) > 1e-12 else None)
+    f = _update_stiffness(p, f, a)
+    k = f.k_est
+    # Regulate the force predicted at the goal, not the one measured: the servo still has
+    # (goal - present) to go, and force and angle are read in the same bus cycle, so this
+    # prediction is as late as the readings are and the loop does not wind up on servo lag
+    # or on late readings.  The goal then approaches present + (setpoint - force) / k, which
+    # with an exact k is the same point whatever the present angle; with a k on the high
+    # side (how the estimate is kept) it gets there from below.
+    error = f.setpoint_n - force - k * (goal - a)
+    rate = min(max(p.force_gain_per_s * error / k, -p.max_goal_rate_rad_s), p.max_goal_rate_rad_s)
+    new_goal = goal + rate * f.sample_dt
     blocked = False
-    new_goal = goal + delta
-    if delta > 0:
-        limit = min(_advance_ceiling(p, i, f), a + p.max_goal_lead_rad)
+    if new_goal > goal:
+        ceiling = _advance_ceiling(p, i, f)
         if abs(x.load) >= p.max_load:
-            limit = min(limit, goal)
-        if new_goal > limit:
-            new_goal = max(limit, min(goal, new_goal))
+            ceiling = min(ceiling, goal)
+        if new_goal >= ceiling:
             blocked = True
+        new_goal = min(new_goal, max(goal, min(ceiling, a + p.max_goal_lead_rad)))
+    elif new_goal < goal:
+        new_goal = max(new_goal, min(goal, a - p.max_goal_lead_rad))
     new_goal = _clamp_a(p, i, new_goal)
-    on_target = abs(force - target) <= p.hold_tolerance_n and f.setpoint_n >= target
-    settle = f.settle_count + 1 if on_target else 0
+    # On target, and the servo has arrived at the goal: a goal still ahead of a lagging servo
+    # (or of late readings) would add force after the finger counts as settled.
+    on_target = (
+        abs(force - target) <= p.hold_tolerance_n
+        and f.setpoint_n >= target
+        and abs(new_goal - a) <= _SETTLED_LEAD_RAD
+    )
     short = force < target - p.hold_tolerance_n
-    blocked_count = f.blocked_count + 1 if blocked and short else 0
+    settle_since = (f.settle_since if f.settle_since is not None else now) if on_target else None
+    blocked_since = (
+        (f.blocked_since if f.blocked_since is not None else now) if blocked and short else None
+    )
     mode = f.mode
-    if settle >= p.settle_samples:
+    if settle_since is not None and now - settle_since >= p.settle_time_s:
         mode = FingerMode.SETTLED
-    elif blocked_count >= p.settle_samples:
+    elif blocked_since is not None and now - blocked_since >= p.settle_time_s:
         mode = FingerMode.CEILING
     track = replace(
-        f, mode=mode, goal_a=new_goal, k_est=k, k_ref_a=k_ref_a, k_ref_f=k_ref_f,
-        settle_count=settle, blocked_count=blocked_count,
+        f, mode=mode, goal_a=new_goal, settle_since=settle_since, blocked_since=blocked_since,
+        off_count=off,
+    )
+    return track, (new_goal if abs(new_goal - goal) > 1e-12 else None)
+
+
+def _reapproach(
+    p: GraspParams, i: int, f: FingerTrack, x: FingerInput, target: float, now: float, dt: float,
+    sensor_age: float,
+) -> tuple[FingerTrack, float | None]:
+    """A squeezing finger that lost contact closes again at the touch speed.
+
+    Back to the force loop on ``contact_samples`` fresh samples over the threshold; at its
+    advance ceiling without contact it counts as at its ceiling.
+    """
+    a = f.present_a if f.present_a is not None else (f.goal_a or 0.0)
+    goal = f.goal_a if f.goal_a is not None else a
+    count = f.contact_count
+    if x.force_fresh:
+        count = count + 1 if f.force_n >= p.contact_threshold_n else 0
+    if count >= p.contact_samples:
+        track = replace(
+            f, mode=FingerMode.SQUEEZE, contact_count=0, off_count=0, had_force=True,
+            setpoint_n=max(min(f.force_n, target), 0.0), k_ref_a=a, k_ref_f=f.force_n,
+            settle_since=None, blocked_since=None,
+        )
+        return track, None
+    ceiling = _advance_ceiling(p, i, f)
+    speed = 0.0 if sensor_age > p.sensor_pause_s else p.touch_speed_rad_s
+    new_goal = max(goal, min(goal + speed * dt, ceiling, a + p.max_goal_lead_rad))
+    new_goal = _clamp_a(p, i, new_goal)
+    mode = f.mode
+    blocked_since = f.blocked_since
+    if new_goal >= ceiling - 1e-9 or abs(x.load) >= p.max_load:
+        blocked_since = blocked_since if blocked_since is not None else now
+        if now - blocked_since >= p.settle_time_s:
+            mode = FingerMode.CEILING
+    else:
+        blocked_since = None
+    track = replace(
+        f, mode=mode, goal_a=new_goal, contact_count=count, blocked_since=blocked_since
     )
     return track, (new_goal if abs(new_goal - goal) > 1e-12 else None)
 
@@ -650,6 +805,9 @@ def _forces(m: GraspMachine) -> str:
     return "/".join(f"{f.force_n:.2f}" for f in m.fingers)
 
 
+_ACTIVE_MODES = (FingerMode.SQUEEZE, FingerMode.APPROACH)
+
+
 def _squeezing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Phase:
     p = m.params
     goals: Goals = [None, None, None]
@@ -661,9 +819,13 @@ def _squeezing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> P
         if f.mode is FingerMode.SQUEEZE:
             f = replace(f, setpoint_n=min(m.target_n, f.setpoint_n + p.force_ramp_n_s * dt))
             if x.force_fresh:
-                f, goal = _regulate(p, i, f, x, m.target_n)
+                f, goal = _regulate(p, i, f, x, m.target_n, now)
                 if goal is not None:
                     goals[i] = _goal_angle(p, i, goal)
+        elif f.mode is FingerMode.APPROACH:
+            f, goal = _reapproach(p, i, f, x, m.target_n, now, dt, inputs.sensor_age_s)
+            if goal is not None:
+                goals[i] = _goal_angle(p, i, goal)
         elif (
             f.mode in (FingerMode.SETTLED, FingerMode.CEILING)
             and x.force_fresh
@@ -672,8 +834,8 @@ def _squeezing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> P
         ):
             # waiting for the others: act again only outside the band (hysteresis)
             f = replace(
-                f, mode=FingerMode.SQUEEZE, settle_count=0, blocked_count=0,
-                setpoint_n=m.target_n,
+                f, mode=FingerMode.SQUEEZE, settle_since=None, blocked_since=None,
+                setpoint_n=m.target_n, off_count=0,
             )
         tracks[i] = f
     m = _set_fingers(m, tracks)
@@ -683,8 +845,8 @@ def _squeezing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> P
             m, GraspState.LOST, now, f"object lost while squeezing (forces {_forces(m)} N)"
         )
         return m2, _merge(goals, entry_goals), palm, True
-    squeezing = [f for f in m.fingers if f.mode is FingerMode.SQUEEZE]
-    if not squeezing:
+    active = [f for f in m.fingers if f.mode in _ACTIVE_MODES]
+    if not active:
         ceil = [i + 1 for i, f in enumerate(m.fingers) if f.mode is FingerMode.CEILING]
         note = f"; finger(s) {ceil} at their ceiling" if ceil else ""
         m2, entry_goals, palm = _go(
@@ -699,7 +861,8 @@ def _squeezing(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> P
             f"(target {m.target_n:.2f} N)",
         )
         tracks = [
-            replace(f, mode=FingerMode.SETTLED) if f.mode is FingerMode.SQUEEZE else f
+            replace(f, mode=FingerMode.SETTLED if f.mode is FingerMode.SQUEEZE
+                    else FingerMode.CEILING) if f.mode in _ACTIVE_MODES else f
             for f in m2.fingers
         ]
         return _set_fingers(m2, tracks), _merge(goals, entry_goals), palm, True
@@ -719,11 +882,15 @@ def _holding(m: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Pha
             continue
         if f.mode is FingerMode.SQUEEZE:
             # easing back after an over-force; settles again inside the tolerance
-            f, goal = _regulate(p, i, replace(f, setpoint_n=m.target_n), x, m.target_n)
+            f, goal = _regulate(p, i, replace(f, setpoint_n=m.target_n), x, m.target_n, now)
             if goal is not None:
                 goals[i] = _goal_angle(p, i, goal)
+            if f.mode is FingerMode.APPROACH:
+                slipping.append(i)  # eased off the object: close again (squeezing)
         elif f.force_n > m.target_n + p.hold_band_n:
-            f = replace(f, mode=FingerMode.SQUEEZE, settle_count=0, blocked_count=0)
+            f = replace(
+                f, mode=FingerMode.SQUEEZE, settle_since=None, blocked_since=None, off_count=0
+            )
         elif f.force_n < m.target_n - p.hold_band_n and _can_advance(p, i, f, x.load):
             slipping.append(i)
         tracks[i] = f
@@ -775,12 +942,17 @@ def step(m: GraspMachine, inputs: GraspInputs, now: float) -> tuple[GraspMachine
     if m.state in ACTIVE_STATES:
         fault = _fault_reason(m, inputs, now, sensor=m.state is not GraspState.RELEASING)
         if fault is not None:
+            in_servos = _fault_reason(m, inputs, now, sensor=False) is not None
             m, goals, palm = _go(m, GraspState.FAULT, now, fault)
-            m = replace(m, fault_active=True, fault_detail=fault)
+            m = replace(m, fault_active=True, fault_detail=fault, fault_in_servos=in_servos)
             return m, _commands(m, goals, palm, True)
     elif m.state is GraspState.FAULT:
         detail = _fault_reason(m, inputs, now, sensor=True)
-        m = replace(m, fault_active=detail is not None, fault_detail=detail or "")
+        in_servos = detail is not None and _fault_reason(m, inputs, now, sensor=False) is not None
+        m = replace(
+            m, fault_active=detail is not None, fault_detail=detail or "",
+            fault_in_servos=in_servos,
+        )
     if m.pending_entry:
         m, goals, palm = _enter(replace(m, pending_entry=False), now)
         return m, _commands(m, goals, palm, announce)

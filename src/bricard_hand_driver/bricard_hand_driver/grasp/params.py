@@ -60,28 +60,29 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         ParamSpec("stall_tolerance_rad", 0.0005, 0.2, "rad",
                   "movement smaller than this counts as not advancing"),
         ParamSpec("closing_speed_rad_s", 0.05, 10.0, "rad/s",
-                  "speed of the closing ramp of the finger goals"),
+                  "speed of the closing ramp of the finger goals, until the first touch"),
+        ParamSpec("touch_speed_rad_s", 0.01, 5.0, "rad/s",
+                  "closing speed after a first touch, and when a squeezing finger lost contact"),
         ParamSpec("force_ramp_n_s", 0.1, 100.0, "N/s",
                   "rate at which the force setpoint rises from contact to the target"),
-        ParamSpec("force_gain", 0.01, 1.0, "",
-                  "fraction of the force error corrected per fresh sample"),
+        ParamSpec("force_gain_per_s", 0.1, 50.0, "1/s",
+                  "integral gain of the force loop: force error (per estimated stiffness) "
+                  "turned into goal speed, per second whatever the sample rate"),
         ParamSpec("contact_stiffness_n_per_rad", 1.0, 1.0e5, "N/rad",
-                  "initial estimate of fingertip force per goal radian after contact"),
-        ParamSpec("max_goal_step_rad", 0.0005, 0.2, "rad",
-                  "largest goal change per fresh sample while squeezing"),
-        ParamSpec("slow_band_fraction", 0.0, 1.0, "",
-                  "within this fraction of the target the goal step is reduced"),
-        ParamSpec("slow_step_factor", 0.05, 1.0, "",
-                  "factor on the goal step inside the slow band"),
-        ParamSpec("max_goal_lead_rad", 0.005, 1.0, "rad",
-                  "how far a goal may run ahead of the present angle (anti wind-up)"),
+                  "initial estimate of fingertip force per servo radian after contact"),
+        ParamSpec("max_goal_rate_rad_s", 0.005, 5.0, "rad/s",
+                  "largest goal speed of the force loop (squeezing and easing)"),
+        ParamSpec("max_goal_lead_rad", 0.002, 1.0, "rad",
+                  "how far a goal may run ahead of (or, easing, behind) the present angle: "
+                  "ramps and the force loop wait there for the servo and for fresh readings "
+                  "(anti wind-up; bounds the blind advance on contact)"),
         ParamSpec("hold_tolerance_n", 0.01, 5.0, "N",
                   "force error inside which a finger counts as on target"),
         ParamSpec("hold_band_n", 0.02, 10.0, "N",
                   "force error beyond which a holding finger acts again (hysteresis)"),
-        ParamSpec("settle_samples", 1, 100, "samples",
-                  "consecutive on-target samples before a finger counts as settled",
-                  integer=True),
+        ParamSpec("settle_time_s", 0.0, 5.0, "s",
+                  "time on target before a finger counts as settled (or blocked before it "
+                  "counts as at its ceiling)"),
         ParamSpec("max_squeeze_advance_rad", 0.01, 3.0, "rad",
                   "ceiling on the goal advance beyond the contact angle"),
         ParamSpec("max_load", 0.05, 1.0, "fraction",
@@ -114,6 +115,10 @@ PARAM_SPECS: dict[str, ParamSpec] = {
                   "releasing longer than this: idle even if not fully open"),
         ParamSpec("sensor_timeout_s", 0.005, 5.0, "s",
                   "fingertip sensor stream older than this: fault"),
+        ParamSpec("sensor_pause_s", 0.0, 5.0, "s",
+                  "fingertip sensor stream older than this: the closing ramps wait"),
+        ParamSpec("link_timeout_s", 0.01, 10.0, "s",
+                  "nothing at all from the driver for this long: fault"),
         ParamSpec("servo_timeout_s", 0.005, 5.0, "s",
                   "a finger servo silent longer than this: fault"),
         ParamSpec("error_mask", 0, 255, "bits",
@@ -148,17 +153,16 @@ class GraspParams:
     contact_load_threshold: float = 0.4
     stall_time_s: float = 0.3
     stall_tolerance_rad: float = 0.01
-    closing_speed_rad_s: float = 1.2
-    force_ramp_n_s: float = 4.0
-    force_gain: float = 0.3
+    closing_speed_rad_s: float = 1.0
+    touch_speed_rad_s: float = 0.15
+    force_ramp_n_s: float = 8.0
+    force_gain_per_s: float = 8.0
     contact_stiffness_n_per_rad: float = 40.0
-    max_goal_step_rad: float = 0.02
-    slow_band_fraction: float = 0.25
-    slow_step_factor: float = 0.3
-    max_goal_lead_rad: float = 0.15
-    hold_tolerance_n: float = 0.15
-    hold_band_n: float = 0.5
-    settle_samples: int = 3
+    max_goal_rate_rad_s: float = 0.3
+    max_goal_lead_rad: float = 0.03
+    hold_tolerance_n: float = 0.08
+    hold_band_n: float = 0.3
+    settle_time_s: float = 0.1
     max_squeeze_advance_rad: float = 0.6
     max_load: float = 0.7
     slip_target_gain: float = 1.2
@@ -173,11 +177,13 @@ class GraspParams:
     auto_half_max_size_m: float = 0.14
     palm_settle_s: float = 0.5
     preshape_timeout_s: float = 3.0
-    closing_timeout_s: float = 5.0
+    closing_timeout_s: float = 15.0
     squeeze_timeout_s: float = 3.0
     hold_timeout_s: float = 0.0
     release_timeout_s: float = 2.0
     sensor_timeout_s: float = 0.1
+    sensor_pause_s: float = 0.03
+    link_timeout_s: float = 0.5
     servo_timeout_s: float = 0.1
     error_mask: int = 0xFF
 
@@ -239,6 +245,11 @@ class GraspParams:
             self.palm_settle_s < self.preshape_timeout_s,
             f"preshape_timeout_s={self.preshape_timeout_s!r} must exceed "
             f"palm_settle_s={self.palm_settle_s!r}",
+        )
+        need(
+            self.sensor_pause_s <= self.sensor_timeout_s,
+            f"sensor_pause_s={self.sensor_pause_s!r} must not exceed "
+            f"sensor_timeout_s={self.sensor_timeout_s!r}",
         )
         travel = max(self.travels_rad)
         needed = travel / self.closing_speed_rad_s + self.stall_time_s

@@ -17,6 +17,10 @@ hand at start, ``--list-objects`` prints the catalogue.
 ``--sensor-firmware ELF`` serves the sensor port from the real sketch running in simavr
 (:mod:`.firmware_board`, harness built by ``make -C firmware/sim``) instead of the Python model.
 
+``--record`` keeps time-stamped logs for latency benchmarks: every change of the simulated
+fingertip forces (control command ``world_force_log``) and every sample frame the board sent
+(``sensor_sent_log``).  Off by default: the logs grow with the run.
+
 Importable for tests: :class:`HardwareSim` is a context manager running the same loop in a
 background thread.
 """
@@ -29,6 +33,7 @@ import signal
 import sys
 import tempfile
 import threading
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -36,11 +41,45 @@ from typing import Any
 
 from .core import SimCore
 from .firmware_board import FirmwareBoard
-from .hand_world import HandWorld, catalogue_table
+from .hand_world import ForceSink, HandWorld, catalogue_table
 from .objects import OBJECTS, get_object
 from .pty_link import PtyLink
 from .sensor_board_sim import SimulatedSensorBoard
 from .servo_bus_sim import SimulatedServoBus
+
+
+class ForceRecorder:
+    """A :class:`~.hand_world.ForceSink` in front of the board that logs each force change.
+
+    The world hands the fingertip forces on only when they change (by more than 1 mN), so
+    the log is a step function: ``(time, f1, f2, f3)`` from that time until the next entry.
+    ``time`` is the world's step time (``time.monotonic()`` of the simulator loop, the clock
+    of ``servo_goal_log`` and ``sensor_sent_log``).
+    """
+
+    def __init__(self, sink: ForceSink | None, maxlen: int = 500_000) -> None:
+        self.sink = sink
+        self.world: HandWorld | None = None
+        self.log: deque[tuple[float, float, float, float]] = deque(maxlen=maxlen)
+
+    def set_forces(self, forces: Sequence[float]) -> None:
+        now = self.world.now if self.world is not None else 0.0
+        self.log.append((now, float(forces[0]), float(forces[1]), float(forces[2])))
+        if self.sink is not None:
+            self.sink.set_forces(forces)
+
+    def command(self, cmd: dict[str, Any]) -> list[list[float]]:
+        """``world_force_log``: entries with ``time >= since`` (oldest first); ``clear``."""
+        since = float(cmd.get("since", float("-inf")))
+        out = []
+        for entry in reversed(self.log):  # from the newest end: a short query stays short
+            if entry[0] < since:
+                break
+            out.append(list(entry))
+        out.reverse()
+        if cmd.get("clear"):
+            self.log.clear()
+        return out
 
 
 class HardwareSim:
@@ -64,6 +103,7 @@ class HardwareSim:
         object_name: str | None = None,
         physics: bool = True,
         sensor_firmware: Path | str | None = None,
+        record: bool = False,
     ) -> None:
         if object_name is not None and not physics:
             raise ValueError("an object needs the hand physics (physics=True)")
@@ -92,7 +132,7 @@ class HardwareSim:
             )
             self.firmware_board.register_commands(self.core)
         elif sensor:
-            kwargs: dict[str, Any] = {"seed": seed}
+            kwargs: dict[str, Any] = {"seed": seed, "record_sends": record}
             if sensor_rate_hz is not None:
                 kwargs["rate_hz"] = sensor_rate_hz
             self.sensor_board = SimulatedSensorBoard(
@@ -101,9 +141,18 @@ class HardwareSim:
             self.sensor_board.register_commands(self.core)
             self.core.add_device(self.sensor_board)
         self.world: HandWorld | None = None
+        self.force_recorder: ForceRecorder | None = None
         if physics:
-            sink = self.sensor_board if self.firmware_board is None else self.firmware_board
+            sink: ForceSink | None = (
+                self.sensor_board if self.firmware_board is None else self.firmware_board
+            )
+            if record:
+                self.force_recorder = ForceRecorder(sink)
+                sink = self.force_recorder
             self.world = HandWorld(self.servo_bus, sink, obj=obj)
+            if self.force_recorder is not None:
+                self.force_recorder.world = self.world
+                self.core.register("world_force_log", self.force_recorder.command)
             self.world.register_commands(self.core)
             self.core.add_world(self.world)
         if control_socket:
@@ -220,6 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the object catalogue and exit")
     parser.add_argument("--no-physics", action="store_true",
                         help="no hand physics: servos and fingertips stay unconnected")
+    parser.add_argument("--record", action="store_true",
+                        help="log every fingertip force change (world_force_log) and every "
+                        "sample frame sent (sensor_sent_log), for latency benchmarks")
     return parser
 
 
@@ -267,6 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         object_name=args.object,
         physics=not args.no_physics,
         sensor_firmware=args.sensor_firmware,
+        record=args.record,
     )
     done = threading.Event()
 

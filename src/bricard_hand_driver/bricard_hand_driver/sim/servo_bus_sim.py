@@ -397,6 +397,22 @@ class SimulatedServo:
         self.put16(69, cur if self.motor_torque_nm >= 0 else cur | 0x8000)
 
 
+def _newer(log: deque[Any], since: float) -> list[Any]:
+    """Records of a time-ordered log with ``time >= since``, oldest first.
+
+    Walks from the newest end, so polling a full 100 000-record log for the last few records
+    costs only those: a control query must not stall the simulator's loop (and with it the
+    servos' replies).
+    """
+    out = []
+    for record in reversed(log):
+        if record.time < since:
+            break
+        out.append(record)
+    out.reverse()
+    return out
+
+
 class SimulatedServoBus:
     """The servo bus device for :class:`~.core.SimCore`: servos, timing, fault injection."""
 
@@ -768,14 +784,14 @@ class SimulatedServoBus:
 
         def goal_log(cmd: dict[str, Any]) -> list[list[float]]:
             since = float(cmd.get("since", float("-inf")))
-            out = [[g.time, g.servo_id, g.ticks] for g in self.goal_log if g.time >= since]
+            out = [[g.time, g.servo_id, g.ticks] for g in _newer(self.goal_log, since)]
             if cmd.get("clear"):
                 self.goal_log.clear()
             return out
 
         def position_log(cmd: dict[str, Any]) -> list[list[float]]:
             since = float(cmd.get("since", float("-inf")))
-            out = [[r.time, r.servo_id, r.ticks] for r in self.position_log if r.time >= since]
+            out = [[r.time, r.servo_id, r.ticks] for r in _newer(self.position_log, since)]
             if cmd.get("clear"):
                 self.position_log.clear()
             return out

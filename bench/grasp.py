@@ -1,0 +1,386 @@
+"""Grasps on the whole simulated stack: contact -> reaction latency, overshoot, steady error.
+
+Starts ``hardware_sim --record``, the driver, the kinematics node and the grasp controller
+from install/ (as ``ros2 run`` would, through :mod:`bricard_hand_driver.stack`), then grasps
+each object (palm ``auto`` from its size) through the public services and parameters, holds
+it, and releases it.  Everything is measured on the simulator's own clock (the monotonic
+clock of its loop, shared with this process):
+
+- **contact -> reaction**: per finger, from the first moment the *simulated* fingertip force
+  reaches ``contact_threshold`` (``world_force_log``: every force change the physics hands to
+  the sensor board) to the first goal for that finger's servo on the bus that stops or
+  reverses its closing ramp (``servo_goal_log``: every goal with its arrival time).  The
+  chain in between: the board's next 500 Hz sample, the driver's 200 Hz cycle, its
+  low-pass, DDS, the grasp machine, DDS, the driver's bus write;
+- **time to hold**: the grasp request to ``holding`` on ``grasp/state``;
+- **overshoot**: the largest simulated fingertip force until the release, over the target;
+- **steady error**: the time-weighted mean simulated force over the last 0.5 s of the
+  hold, against the target (the worst finger).
+
+The bars (contact->reaction p99 <= 10 ms, overshoot <= 15 %, steady error <= 10 %) are
+printed next to the figures; nothing here passes or fails on time.
+
+    .venv/bin/python bench/grasp.py [--objects sphere_80,plush_toy,...] [--repeat 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault("BRICARD_WS", str(ROOT))
+os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from bricard_hand_driver.grasp import GraspParams  # noqa: E402
+from bricard_hand_driver.sim.core import send_control  # noqa: E402
+from bricard_hand_driver.sim.objects import get_object  # noqa: E402
+from bricard_hand_driver.stack import (  # noqa: E402
+    Process,
+    ros_client_node,
+    start_node,
+    start_sim,
+    wait_for,
+)
+from bricard_hand_msgs_py import names, qos  # noqa: E402
+
+FINGER_IDS = (4, 5, 6)
+DEFAULT_OBJECTS = ("sphere_80", "plush_toy", "apple", "sphere_40", "mouse", "plate",
+                   "cylinder", "orange")
+END_STATES = {"holding", "empty", "lost", "fault", "idle"}
+BARS = {"contact_reaction_ms_p99": 10.0, "overshoot_pct": 15.0, "steady_error_pct": 10.0}
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    ordered = sorted(values)
+    if not ordered:
+        return math.nan
+    return ordered[min(len(ordered) - 1, round(q / 100 * (len(ordered) - 1)))]
+
+
+@dataclass
+class Trial:
+    """One grasp, with the simulator's logs over it."""
+
+    obj: str
+    palm_mode: str
+    target_n: float
+    threshold_n: float
+    t_request: float
+    t_end: float
+    states: list[tuple[float, str]]
+    forces: list[list[float]]  # [t, f1, f2, f3] at every change (simulated tip forces)
+    goals: list[list[float]]  # [t, servo id, ticks]
+    hold_samples: list[dict[str, Any]] = field(default_factory=list)
+    reasons: list[str] = field(default_factory=list)  # the grasp node's state log lines
+
+    @property
+    def final_state(self) -> str:
+        return self.states[-1][1] if self.states else ""
+
+    def first(self, state: str) -> float | None:
+        return next((t for t, s in self.states if s == state and t >= self.t_request), None)
+
+    def time_to_hold(self) -> float | None:
+        t = self.first("holding")
+        return None if t is None else t - self.t_request
+
+    def crossing(self, finger: int) -> float | None:
+        """When the simulated tip force of ``finger`` first reached the contact threshold."""
+        return next((e[0] for e in self.forces if e[1 + finger] >= self.threshold_n), None)
+
+    def reaction(self, finger: int) -> float | None:
+        """The first goal after the crossing that pulls the closing ramp back.
+
+        On the first sample over the threshold the machine sets the goal to the finger's
+        present angle, which a moving servo trails: the goal drops below the highest one
+        sent so far.  (A ramp step can repeat a tick, so an equal goal does not count.)
+        """
+        t_cross = self.crossing(finger)
+        if t_cross is None:
+            return None
+        highest = None
+        for t, sid, ticks in self.goals:
+            if int(sid) != FINGER_IDS[finger]:
+                continue
+            if t > t_cross and highest is not None and ticks < highest:
+                return t
+            highest = ticks if highest is None else max(highest, ticks)
+        return None
+
+    def contact_reaction_ms(self) -> list[float]:
+        out = []
+        for i in range(3):
+            t_cross, t_react = self.crossing(i), self.reaction(i)
+            if t_cross is not None and t_react is not None:
+                out.append(1000.0 * (t_react - t_cross))
+        return out
+
+    def peaks(self) -> list[float]:
+        return [max((e[1 + i] for e in self.forces), default=0.0) for i in range(3)]
+
+    def steady(self, window_s: float = 0.5) -> list[float]:
+        """Time-weighted mean of each simulated tip force over the last ``window_s``."""
+        start = self.t_end - window_s
+        means = []
+        for i in range(3):
+            level = 0.0
+            for e in self.forces:
+                if e[0] <= start:
+                    level = e[1 + i]
+            total, t_prev = 0.0, start
+            for e in self.forces:
+                if start < e[0] <= self.t_end:
+                    total += level * (e[0] - t_prev)
+                    level, t_prev = e[1 + i], e[0]
+            total += level * (self.t_end - t_prev)
+            means.append(total / window_s)
+        return means
+
+    def overshoot_pct(self) -> float:
+        return max(0.0, 100.0 * (max(self.peaks()) / self.target_n - 1.0))
+
+    def steady_error_pct(self) -> float:
+        return max(100.0 * abs(m - self.target_n) / self.target_n for m in self.steady())
+
+
+class GraspSession:
+    """The whole stack on the simulator, driven through the public interface only."""
+
+    def __init__(self, tmp: Path, seed: int = 0) -> None:
+        self.tmp = tmp
+        self.sim, self.ports = start_sim(tmp, "--record", "--seed", str(seed))
+        params = {"servo_port": self.ports["servo_port"],
+                  "sensor_port": self.ports["sensor_port"]}
+        self.procs: list[Process] = [
+            start_node(tmp, "bricard_hand_driver", "driver_node", params),
+            start_node(tmp, "bricard_hand_kinematics", "kinematics_node"),
+            start_node(tmp, "bricard_hand_driver", "grasp_node"),
+        ]
+        self.states: list[tuple[float, str]] = []
+        self._node_cm = ros_client_node("bench_grasp")
+        self.node = self._node_cm.__enter__()
+        self.node.create_subscription(
+            String, names.GRASP_STATE,
+            lambda m: self.states.append((time.monotonic(), m.data)), qos.LATCHED,
+        )
+        self.palm_l3: list[tuple[float, float]] = []
+        self.node.create_subscription(
+            JointState, names.PALM_STATE,
+            lambda m: self.palm_l3.append((time.monotonic(), m.position[2])), qos.STATE,
+        )
+        self.palm_pub = self.node.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
+        self.grasp_srv = self.node.create_client(Trigger, names.GRASP)
+        self.release_srv = self.node.create_client(Trigger, names.RELEASE)
+        self.param_srv = self.node.create_client(
+            SetParameters, f"{names.GRASP_NODE}/set_parameters"
+        )
+        wait_for(lambda: self.state == "idle", 30, "grasp controller idle")
+        wait_for(lambda: self.world()["stats"]["steps"] > 0, 10, "simulator world")
+        for client in (self.grasp_srv, self.release_srv, self.param_srv):
+            if not client.wait_for_service(timeout_sec=10):
+                raise RuntimeError(f"service {client.srv_name} not available")
+
+    # -- plumbing --------------------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        return self.states[-1][1] if self.states else ""
+
+    def control(self, cmd: str, **args: Any) -> Any:
+        return send_control(self.ports["control"], {"cmd": cmd, **args})
+
+    def grasp_log(self) -> list[str]:
+        """The grasp controller's state changes, with their reasons, as it logged them."""
+        text = self.procs[2].log_text()
+        return [line.split("grasp state: ", 1)[1] for line in text.splitlines()
+                if "grasp state: " in line]
+
+    def world(self) -> dict[str, Any]:
+        return self.control("world_state")
+
+    def _call(self, client: Any, request: Any) -> Any:
+        future = client.call_async(request)
+        return wait_for(lambda: future.result() if future.done() else None, 10, "reply")
+
+    def set_params(self, **values: Any) -> None:
+        params = []
+        for name, value in values.items():
+            if isinstance(value, str):
+                pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+            else:
+                pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+            params.append(Parameter(name=name, value=pv))
+        reply = self._call(self.param_srv, SetParameters.Request(parameters=params))
+        refused = [r.reason for r in reply.results if not r.successful]
+        if refused:
+            raise RuntimeError(f"parameters refused: {refused}")
+
+    def settle_palm(self, mode: str, timeout_s: float = 8.0) -> None:
+        """Command the palm mode and wait until palm/state stops moving.
+
+        The grasp commands the same mode itself, but only waits ``palm_settle_s`` for it (the
+        machine does not read the palm state); on a loaded host the palm can take longer, and
+        fingers closing at the previous trial's palm height would touch where they should
+        not.  Settling it first keeps every trial at its palm mode.
+        """
+        self.palm_pub.publish(String(data=mode))
+        t0 = time.monotonic()
+        time.sleep(0.3)
+        while time.monotonic() - t0 < timeout_s:
+            recent = [h for t, h in self.palm_l3 if t >= time.monotonic() - 0.4]
+            if len(recent) > 5 and max(recent) - min(recent) < 3e-4:
+                return
+            time.sleep(0.05)
+
+    def release(self) -> None:
+        if self.state != "idle":
+            self._call(self.release_srv, Trigger.Request())
+            with contextlib.suppress(TimeoutError):
+                wait_for(lambda: self.state == "idle", 6, "idle after release")
+
+    # -- one grasp ---------------------------------------------------------------------------
+    def grasp(self, obj: str, *, palm_mode: str = "auto", target_n: float = 2.0,
+              threshold_n: float = 0.3, hold_s: float = 1.0, sample_hold_hz: float = 0.0,
+              timeout_s: float = 25.0) -> Trial:
+        """Place ``obj``, grasp, hold ``hold_s`` (sampling the physics' hold verdict at
+        ``sample_hold_hz`` if > 0), release; returns the trial with the logs."""
+        self.release()
+        self.control("object_place", name=obj)
+        size = get_object(obj).size_m
+        self.set_params(object_size=size, palm_mode=palm_mode,
+                        target_force=target_n, contact_threshold=threshold_n)
+        self.settle_palm(GraspParams(object_size_m=size, palm_mode=palm_mode).resolved_palm_mode())
+        self.control("servo_goal_log", clear=True)
+        self.control("world_force_log", clear=True)
+        n_states = len(self.states)
+        n_log = len(self.grasp_log())
+        t_request = time.monotonic()
+        reply = self._call(self.grasp_srv, Trigger.Request())
+        if not reply.success:
+            raise RuntimeError(f"grasp of {obj} refused: {reply.message}")
+        with contextlib.suppress(TimeoutError):
+            wait_for(lambda: self.state in END_STATES and len(self.states) > n_states + 1,
+                     timeout_s, f"{obj}: holding (or an end state)")
+        samples: list[dict[str, Any]] = []
+        t_hold_end = time.monotonic() + (hold_s if self.state == "holding" else 0.0)
+        while time.monotonic() < t_hold_end:
+            if sample_hold_hz > 0:
+                world = self.world()
+                samples.append({"t": time.monotonic(), "state": self.state, **world["hold"]})
+                time.sleep(1.0 / sample_hold_hz)
+            else:
+                time.sleep(min(0.05, max(t_hold_end - time.monotonic(), 0.0)))
+        t_end = time.monotonic()
+        forces = self.control("world_force_log", since=t_request)
+        goals = self.control("servo_goal_log", since=t_request)
+        states = [s for s in self.states[n_states:]]
+        trial = Trial(obj, palm_mode, target_n, threshold_n, t_request, t_end, states,
+                      forces, goals, samples, self.grasp_log()[n_log:])
+        self.release()
+        self.control("object_remove")
+        return trial
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._node_cm.__exit__(None, None, None)
+        for proc in reversed(self.procs):
+            proc.stop()
+        self.sim.stop()
+
+
+@contextlib.contextmanager
+def session(prefix: str, seed: int = 0) -> Iterator[GraspSession]:
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp_name:
+        s = GraspSession(Path(tmp_name), seed)
+        try:
+            yield s
+        finally:
+            s.close()
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", default=",".join(DEFAULT_OBJECTS),
+                        help="comma-separated catalogue names (palm mode auto from the size)")
+    parser.add_argument("--repeat", type=int, default=2, help="grasps per object")
+    parser.add_argument("--target", type=float, default=2.0, help="target_force [N]")
+    parser.add_argument("--hold", type=float, default=1.0, help="seconds held before release")
+    parser.add_argument("--seed", type=int, default=0, help="simulator seed (sensor noise)")
+    args = parser.parse_args()
+    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    for name in objects:
+        get_object(name)  # fail early on a typo
+    trials: list[Trial] = []
+    with session("bench-grasp-", args.seed) as s:
+        for rep in range(args.repeat):
+            for name in objects:
+                trial = s.grasp(name, target_n=args.target, hold_s=args.hold)
+                trials.append(trial)
+                lat = trial.contact_reaction_ms()
+                print(f"  {name:<14} #{rep + 1}: {trial.final_state:<8} "
+                      f"hold after {_fmt(trial.time_to_hold())} s, "
+                      f"peaks {'/'.join(f'{p:.2f}' for p in trial.peaks())} N, "
+                      f"steady {'/'.join(f'{m:.2f}' for m in trial.steady())} N, "
+                      f"contact->reaction {'/'.join(f'{x:.1f}' for x in lat)} ms", flush=True)
+                if trial.steady_error_pct() > BARS["steady_error_pct"] or trial.overshoot_pct() > \
+                        BARS["overshoot_pct"] or trial.first("holding") is None:
+                    print("      grasp_controller: " + " | ".join(trial.reasons), flush=True)
+    print()
+    print(f"{'object':<14} {'held':>5} {'t_hold_s':>9} {'overshoot_%':>12} "
+          f"{'steady_err_%':>13} {'reaction_ms_p50':>16} {'reaction_ms_max':>16}")
+    all_lat: list[float] = []
+    for name in objects:
+        mine = [t for t in trials if t.obj == name]
+        held = [t for t in mine if t.first("holding") is not None]
+        lat = [x for t in mine for x in t.contact_reaction_ms()]
+        all_lat += lat
+        hold_times = [t.time_to_hold() for t in held]
+        print(f"{name:<14} {len(held):>2}/{len(mine):<2} "
+              f"{_fmt(statistics.median(hold_times) if hold_times else None):>9} "
+              f"{_fmt(max((t.overshoot_pct() for t in held), default=None), '.1f'):>12} "
+              f"{_fmt(max((t.steady_error_pct() for t in held), default=None), '.1f'):>13} "
+              f"{_fmt(percentile(lat, 50), '.1f'):>16} {_fmt(max(lat, default=None), '.1f'):>16}")
+    held = [t for t in trials if t.first("holding") is not None]
+    missed = [f"{t.obj}: {t.final_state}" for t in trials if t.first("holding") is None]
+    p50, p99 = percentile(all_lat, 50), percentile(all_lat, 99)
+    overshoot = max((t.overshoot_pct() for t in held), default=math.nan)
+    steady = max((t.steady_error_pct() for t in held), default=math.nan)
+    hold_median = statistics.median([t.time_to_hold() for t in held]) if held else math.nan
+    print()
+    print(f"grasps held: {len(held)}/{len(trials)}" + (f" (not held: {missed})" if missed else ""))
+    print(f"contact->reaction over {len(all_lat)} finger contacts: p50 {p50:.1f} ms, "
+          f"p99 {p99:.1f} ms, max {max(all_lat, default=math.nan):.1f} ms")
+    for key, value in (("contact_reaction_ms_p99", p99), ("overshoot_pct", overshoot),
+                       ("steady_error_pct", steady)):
+        bar = BARS[key]
+        verdict = "within" if value <= bar else "OVER"
+        print(f"  bar {key} <= {bar:g}: {value:.1f} ({verdict})")
+    print(f"bench grasp: contact_reaction_ms_p50={p50:.1f} contact_reaction_ms_p99={p99:.1f} "
+          f"overshoot_pct_max={overshoot:.1f} steady_error_pct_max={steady:.1f} "
+          f"time_to_hold_s_median={hold_median:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,527 @@
+"""The fault suite's handle on the whole simulated hand: processes, recorders, sim control.
+
+:class:`FaultStack` starts ``hardware_sim`` and the nodes from the colcon install tree (as
+``ros2 run`` would, through :mod:`bricard_hand_driver.stack`), records every public output
+with its arrival time on the shared monotonic clock (the simulator stamps its goal and reply
+logs on the same clock), and offers the fault knobs of the simulator's control socket.
+
+The simulated servos' EEPROM angle limits are set to the driver's configured limits
+(``--angle-limits`` from ``config/sim.yaml``), so the simulator's ``limit_violations``
+counter means exactly "a goal outside the configured limits reached a servo".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+os.environ.setdefault("BRICARD_WS", str(ROOT))
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64, String  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
+
+from bricard_hand_driver.feetech.units import rad_to_ticks, ticks_to_rad  # noqa: E402
+from bricard_hand_driver.hand_config import HandConfig  # noqa: E402
+from bricard_hand_driver.sim.core import send_control  # noqa: E402
+from bricard_hand_driver.stack import (  # noqa: E402
+    INSTALL,
+    NAMESPACE,
+    Process,
+    ros_client_node,
+    start_node,
+    start_sim,
+    wait_for,
+)
+from bricard_hand_kinematics.config import palm_from_params, palm_params  # noqa: E402
+from bricard_hand_kinematics.workspace import PalmWorkspace  # noqa: E402
+from bricard_hand_msgs_py import names, qos  # noqa: E402
+
+SIM_YAML = ROOT / "config" / "sim.yaml"
+#: Servos start away from their centres (inside the configured limits) to catch any jump.
+INITIAL = {1: 1900, 2: 2200, 3: 2100, 4: 2000, 5: 2300, 6: 2100}
+PALM_IDS = (1, 2, 3)
+FINGER_IDS = (4, 5, 6)
+ALL_NAMES = frozenset(names.SERVO_NAMES)
+#: header.frame_id of every message the suite injects on a topic the stack also publishes,
+#: so the recorders can tell the two apart.
+INJECTED = "fault_injection"
+DIAG_RATE_HZ = 5.0  # /diagnostics rate of the driver under test (default 1 Hz)
+SENSOR_STALE_S = 0.1  # the driver's sensor_stale_timeout (its default)
+NODES = {
+    "driver": ("bricard_hand_driver", "driver_node"),
+    "kinematics": ("bricard_hand_kinematics", "kinematics_node"),
+    "grasp": ("bricard_hand_driver", "grasp_node"),
+}
+NODE_NAMES = {"driver": names.DRIVER_NODE, "kinematics": names.KINEMATICS_NODE,
+              "grasp": names.GRASP_NODE}
+
+
+def grasp_installed() -> bool:
+    """True once the grasp controller's executable is in the install tree."""
+    return (INSTALL / "bricard_hand_driver" / "lib" / "bricard_hand_driver" / "grasp_node"
+            ).is_file()
+
+
+# -- configuration --------------------------------------------------------------------------
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict):
+            out.update(_flat(value, name))
+        else:
+            out[name] = value
+    return out
+
+
+def sim_params(section: str) -> dict[str, Any]:
+    """Flat parameter names and values of one section of config/sim.yaml (e.g. '/**/driver')."""
+    data = yaml.safe_load(SIM_YAML.read_text())
+    return _flat(data.get(section, {}).get("ros__parameters", {}))
+
+
+def configured_hand() -> HandConfig:
+    """The servos and their goal limits exactly as the driver reads them from config/sim.yaml."""
+    p = sim_params("/**/driver")
+    return HandConfig.from_lists(p["servos.names"], p["servos.ids"], p["servos.min_angle"],
+                                 p["servos.max_angle"])
+
+
+def angle_limits_arg(hand: HandConfig) -> str:
+    """hardware_sim --angle-limits value: the configured limits, in ticks."""
+    return ",".join(f"{s.servo_id}={s.min_ticks}:{s.max_ticks}" for s in hand.servos)
+
+
+def palm_workspace() -> PalmWorkspace:
+    """The kinematics node's own workspace, built from the same parameter file."""
+    values = {p.name: p.default for p in palm_params()}
+    values.update({k: v for k, v in sim_params("/**").items() if k.startswith("palm.")})
+    palm, transmission = palm_from_params(values)
+    kin = sim_params("/**/kinematics")
+    presets = {m: float(kin.get(f"presets.{m}", 0.07)) for m in names.PALM_MODES}
+    return PalmWorkspace(palm, transmission, presets, float(kin.get("workspace_margin", 0.002)))
+
+
+# -- recorders --------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class Joints:
+    t: float  # arrival at the client (monotonic)
+    names: tuple[str, ...]
+    positions: tuple[float, ...]
+    velocities: tuple[float, ...]
+    pub: float  # header stamp: when the driver published it (converted to monotonic)
+
+
+def stamp_to_monotonic(stamp: Any) -> float:
+    """A header stamp (ROS system time, CLOCK_REALTIME) on the monotonic clock of the logs."""
+    return stamp.sec + stamp.nanosec * 1e-9 - (time.time() - time.monotonic())
+
+
+@dataclass(frozen=True, slots=True)
+class Diag:
+    t: float
+    name: str
+    level: int
+    message: str
+    values: dict[str, str]
+
+
+class Series:
+    """Timestamped samples appended by the executor thread, read by the scenarios."""
+
+    def __init__(self, maxlen: int = 60_000) -> None:
+        self._items: deque[Any] = deque(maxlen=maxlen)
+        self._lock = threading.Lock()
+
+    def append(self, item: Any) -> None:
+        with self._lock:
+            self._items.append(item)
+
+    def items(self, since: float = -math.inf, until: float = math.inf) -> list[Any]:
+        """Samples whose arrival time (``x[0]`` or ``x.t``) lies in [since, until]."""
+        with self._lock:
+            items = list(self._items)
+        return [x for x in items if since <= (x[0] if isinstance(x, tuple) else x.t) <= until]
+
+    def published(self, since: float = -math.inf, until: float = math.inf) -> list[Any]:
+        """Samples whose header stamp (``x[2]`` or ``x.pub``, monotonic) is in [since, until]:
+        what the node published then, however late this client got it."""
+        with self._lock:
+            items = list(self._items)
+        return [x for x in items if since <= (x[2] if isinstance(x, tuple) else x.pub) <= until]
+
+    def last(self) -> Any | None:
+        with self._lock:
+            return self._items[-1] if self._items else None
+
+
+# -- the stack --------------------------------------------------------------------------------
+class FaultStack:
+    """hardware_sim + driver + kinematics (+ grasp_controller when installed) + a client node."""
+
+    def __init__(self, base: Path, seed: int = 0) -> None:
+        self.base = base
+        self.seed = seed
+        self.hand = configured_hand()
+        self.workspace = palm_workspace()
+        self.with_grasp = grasp_installed()
+        self.runs = 0
+        self.sim: Process | None = None
+        self.ports: dict[str, Any] = {}
+        self.procs: dict[str, Process] = {}
+        self.all_procs: list[Process] = []
+        self.expected_down: set[str] = set()
+        self.joints = Series()
+        self.palm = Series()
+        self.forces = [Series(), Series(), Series()]
+        self.diag = Series(maxlen=20_000)
+        self.grasp_states = Series(maxlen=10_000)
+        self._client: Any = None
+        self._client_cm: Any = None
+        self.broken = False
+
+    # -- processes ------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the simulator, the client node and every node; wait until all are working."""
+        self.runs += 1
+        tmp = self.base / f"run{self.runs}"
+        tmp.mkdir(parents=True, exist_ok=True)
+        start = ",".join(f"{k}={v}" for k, v in INITIAL.items())
+        self.sim, self.ports = start_sim(
+            tmp, "--initial-positions", start, "--angle-limits", angle_limits_arg(self.hand),
+            "--seed", str(self.seed),
+        )
+        self._start_client()
+        for key in ("driver", "kinematics", "grasp"):
+            if key != "grasp" or self.with_grasp:
+                self.start_node(key)
+        self.wait_ready(60.0)
+        self.broken = False
+
+    def start_node(self, key: str) -> Process:
+        """(Re)start one node from the install tree with its own log file."""
+        package, executable = NODES[key]
+        params: dict[str, Any] = {}
+        if key == "driver":
+            params = {"servo_port": self.ports["servo_port"],
+                      "sensor_port": self.ports["sensor_port"],
+                      "diagnostics_rate": DIAG_RATE_HZ}
+        n = sum(1 for _ in self.base.glob(f"run*/{executable}-*/{executable}.log"))
+        tmp = self.base / f"run{self.runs}" / f"{executable}-{n}"
+        tmp.mkdir(parents=True, exist_ok=True)
+        proc = start_node(tmp, package, executable, params)
+        self.procs[key] = proc
+        self.all_procs.append(proc)
+        self.expected_down.discard(key)
+        return proc
+
+    def stop(self) -> None:
+        for proc in reversed(list(self.procs.values())):
+            with contextlib.suppress(Exception):
+                proc.stop()
+        self.procs.clear()
+        self.all_procs.clear()
+        if self._client_cm is not None:
+            with contextlib.suppress(Exception):
+                self._client_cm.__exit__(None, None, None)
+            self._client_cm = self._client = None
+        if self.sim is not None:
+            with contextlib.suppress(Exception):
+                self.sim.stop()
+            self.sim = None
+
+    def restart(self) -> None:
+        """Everything from scratch (after a scenario left the stack broken)."""
+        self.stop()
+        self.start()
+
+    def alive(self, key: str) -> bool:
+        proc = self.procs.get(key)
+        return proc is not None and proc.alive()
+
+    def pid(self, key: str) -> int:
+        return self.procs[key].popen.pid
+
+    def rss_mb(self, key: str) -> float:
+        """Resident memory of a node process [MiB] (the exec'd node keeps the Popen pid)."""
+        with contextlib.suppress(OSError, ValueError):
+            for line in Path(f"/proc/{self.pid(key)}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+        return math.nan
+
+    def log_offsets(self) -> dict[Path, int]:
+        """Current size of every node log (started so far), to read what follows."""
+        out = {}
+        for proc in self.all_procs:
+            with contextlib.suppress(OSError):
+                out[proc.log_path] = proc.log_path.stat().st_size
+        return out
+
+    def new_log_text(self, offsets: dict[Path, int]) -> dict[str, str]:
+        """What each node wrote since ``offsets``, by node key (restarts concatenated)."""
+        out: dict[str, str] = {}
+        for proc in self.all_procs:
+            key = next((k for k, (_, exe) in NODES.items() if exe in proc.cmd[0]), "?")
+            with contextlib.suppress(OSError), proc.log_path.open("rb") as f:
+                f.seek(offsets.get(proc.log_path, 0))
+                out[key] = out.get(key, "") + f.read().decode(errors="replace")
+        return out
+
+    # -- the client node ------------------------------------------------------------------------
+    def _start_client(self) -> None:
+        self._client_cm = ros_client_node(f"fault_suite_{os.getpid()}_{self.runs}")
+        node = self._client = self._client_cm.__enter__()
+        now = time.monotonic
+
+        def on_joints(m: JointState) -> None:
+            if m.header.frame_id != INJECTED:
+                self.joints.append(Joints(now(), tuple(m.name), tuple(m.position),
+                                          tuple(m.velocity), stamp_to_monotonic(m.header.stamp)))
+
+        def on_palm(m: JointState) -> None:
+            if m.header.frame_id != INJECTED:
+                self.palm.append((now(), tuple(m.position), stamp_to_monotonic(m.header.stamp)))
+
+        def on_diag(m: DiagnosticArray) -> None:
+            t = now()
+            for st in m.status:
+                level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
+                self.diag.append(Diag(t, st.name, level, st.message,
+                                      {kv.key: kv.value for kv in st.values}))
+
+        node.create_subscription(JointState, names.JOINT_STATES, on_joints, qos.STATE)
+        node.create_subscription(JointState, names.PALM_STATE, on_palm, qos.STATE)
+        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.DIAGNOSTICS)
+        for i, topic in enumerate(names.FINGER_FORCES):
+            node.create_subscription(
+                WrenchStamped, topic,
+                lambda m, i=i: None if m.header.frame_id == INJECTED else self.forces[i].append(
+                    (now(), m.wrench.force.z, stamp_to_monotonic(m.header.stamp))),
+                qos.STATE,
+            )
+        node.create_subscription(
+            String, names.GRASP_STATE, lambda m: self.grasp_states.append((now(), m.data)),
+            qos.LATCHED,
+        )
+        self.height_pub = node.create_publisher(Float64, names.PALM_HEIGHT_CMD, qos.COMMAND)
+        self.mode_pub = node.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
+        self.targets_pub = node.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
+        self.palm_state_pub = node.create_publisher(JointState, names.PALM_STATE, qos.STATE)
+        self.joint_states_pub = node.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
+        self.force_pubs = [node.create_publisher(WrenchStamped, t, qos.STATE)
+                           for t in names.FINGER_FORCES]
+        self.torque = node.create_client(SetBool, names.TORQUE_ENABLE)
+        self.stop_srv = node.create_client(Trigger, names.STOP)
+        self.grasp_srv = node.create_client(Trigger, names.GRASP)
+        self.release_srv = node.create_client(Trigger, names.RELEASE)
+        self.grasp_stop_srv = node.create_client(Trigger, names.GRASP_STOP)
+        self._param_clients: dict[tuple[str, str], Any] = {}
+
+    @property
+    def node(self) -> Any:
+        return self._client
+
+    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
+        """A service call; raises TimeoutError when there is no server or no reply."""
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available")
+        future = client.call_async(request)
+        return wait_for(lambda: future.result() if future.done() else None, timeout,
+                        f"a reply from {client.srv_name}", poll=0.002)
+
+    def _param_client(self, key: str, kind: str) -> Any:
+        srv = {"set": SetParameters, "get": GetParameters}[kind]
+        client = self._param_clients.get((key, kind))
+        if client is None:
+            client = self.node.create_client(
+                srv, f"{NAMESPACE}/{NODE_NAMES[key]}/{kind}_parameters")
+            self._param_clients[(key, kind)] = client
+        return client
+
+    def set_param(self, key: str, name: str, value: Any) -> tuple[bool, str]:
+        """Set one parameter of node ``key`` through its parameter service."""
+        request = SetParameters.Request(parameters=[Parameter(name=name, value=param_value(value))])
+        result = self.call(self._param_client(key, "set"), request).results[0]
+        return bool(result.successful), str(result.reason)
+
+    def get_params(self, key: str, param_names: Sequence[str]) -> list[Any]:
+        request = GetParameters.Request(names=list(param_names))
+        reply = self.call(self._param_client(key, "get"), request)
+        return [from_param_value(v) for v in reply.values]
+
+    # -- the simulator ---------------------------------------------------------------------------
+    def control(self, cmd: str, **args: Any) -> Any:
+        return send_control(self.ports["control"], {"cmd": cmd, **args}, timeout=10.0)
+
+    def goals(self, since: float = -math.inf) -> list[tuple[float, int, int]]:
+        return [(t, int(i), int(k)) for t, i, k in self.control("servo_goal_log", since=since)]
+
+    def position_replies(self, since: float = -math.inf) -> list[tuple[float, int, int]]:
+        return [(t, int(i), int(k)) for t, i, k in
+                self.control("servo_position_log", since=since)]
+
+    def servo_states(self) -> dict[int, dict[str, Any]]:
+        return {s["id"]: s for s in self.control("servo_state")}
+
+    def violations(self) -> dict[str, Any]:
+        return self.control("servo_limit_violations")
+
+    def clear_faults(self) -> None:
+        """Every injected fault off; both ports plugged; the board without a boot delay."""
+        for cmd, args in (
+            ("servo_clear_faults", {}),
+            ("replug", {"port": "servo"}),
+            ("replug", {"port": "sensor"}),
+            ("sensor_corrupt", {"fraction": 0.0}),
+            ("sensor_drop", {"fraction": 0.0}),
+            ("sensor_stall", {"on": False}),
+        ):
+            with contextlib.suppress(Exception):
+                self.control(cmd, **args)
+
+    # -- health -----------------------------------------------------------------------------------
+    def joints_complete(self, since: float) -> Joints | None:
+        """The first joint_states after ``since`` that carries all six servos."""
+        for j in self.joints.items(since):
+            if set(j.names) >= ALL_NAMES:
+                return j
+        return None
+
+    def problems(self, window: float = 0.5) -> list[str]:
+        """What is not normal right now (empty: healthy)."""
+        out = []
+        now = time.monotonic()
+        for key in self.procs:
+            if key not in self.expected_down and not self.alive(key):
+                out.append(f"{key} node is not running (exit {self.procs[key].popen.poll()})")
+        if self.joints_complete(now - window) is None:
+            out.append(f"no joint_states with all six servos in the last {window} s")
+        for i, series in enumerate(self.forces):
+            if not series.items(now - window):
+                out.append(f"no finger_{i + 1}/force in the last {window} s")
+        if self.with_grasp and self.alive("grasp"):
+            last = self.grasp_states.last()
+            if last is None or last[1] not in {"idle", "empty", "lost"}:
+                out.append(f"grasp/state is {last[1] if last else 'unknown'}, not idle")
+        return out
+
+    def recover(self) -> None:
+        """Back to normal without a restart if possible: faults off, the grasp released."""
+        self.clear_faults()
+        last = self.grasp_states.last()
+        if self.with_grasp and self.alive("grasp") and last and last[1] not in {
+                "idle", "empty", "lost"}:
+            with contextlib.suppress(Exception):
+                self.call(self.release_srv, Trigger.Request(), timeout=5.0)
+        try:
+            self.wait_ready(8.0)
+        except TimeoutError:
+            self.restart()
+
+    def wait_ready(self, timeout: float) -> None:
+        wait_for(lambda: not self.problems(), timeout,
+                 "the stack to work (joint_states, forces, nodes)", poll=0.05)
+        wait_for(lambda: self.height_pub.get_subscription_count() > 0, timeout,
+                 "the kinematics node on palm/height_cmd")
+        wait_for(lambda: self.targets_pub.get_subscription_count() > 0, timeout,
+                 "the driver on servo/targets")
+
+    def wait_still(self, timeout: float = 5.0) -> dict[int, dict[str, Any]]:
+        """Wait until no servo moves; returns their states."""
+        states: dict[int, dict[str, Any]] = {}
+
+        def still() -> bool:
+            nonlocal states
+            states = self.servo_states()
+            return not any(s["moving"] for s in states.values())
+
+        wait_for(still, timeout, "every servo at rest", poll=0.05)
+        return states
+
+    # -- diagnostics ------------------------------------------------------------------------------
+    def diag_items(self, suffix: str, since: float = -math.inf,
+                   until: float = math.inf) -> list[Diag]:
+        return [d for d in self.diag.items(since, until) if d.name.endswith(suffix)]
+
+    def diag_latest(self, suffix: str) -> Diag | None:
+        items = self.diag_items(suffix, time.monotonic() - 3.0)
+        return items[-1] if items else None
+
+    def wait_diag(self, suffix: str, predicate: Callable[[Diag], bool], since: float,
+                  timeout: float) -> Diag | None:
+        """The first status named ``*suffix`` after ``since`` for which ``predicate`` holds."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for d in self.diag_items(suffix, since):
+                if predicate(d):
+                    return d
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.02)
+
+
+# -- parameter values -----------------------------------------------------------------------------
+def param_value(value: Any) -> ParameterValue:
+    """A ParameterValue of the type Python gives ``value`` (lists by their first element)."""
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    if isinstance(value, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    if isinstance(value, list) and value and isinstance(value[0], str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value)
+    if isinstance(value, list) and value and isinstance(value[0], float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+    if isinstance(value, list):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER_ARRAY,
+                              integer_array_value=[int(v) for v in value])
+    raise TypeError(f"no ROS parameter type for {value!r}")
+
+
+def from_param_value(v: ParameterValue) -> Any:
+    t = v.type
+    return {
+        ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
+        ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
+        ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
+        ParameterType.PARAMETER_STRING: lambda: v.string_value,
+        ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+        ParameterType.PARAMETER_INTEGER_ARRAY: lambda: list(v.integer_array_value),
+        ParameterType.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value),
+    }.get(t, lambda: None)()
+
+
+# -- small helpers ----------------------------------------------------------------------------
+def joint_state(names_: Iterable[str], positions: Iterable[float]) -> JointState:
+    msg = JointState()
+    msg.name = list(names_)
+    msg.position = [float(p) for p in positions]
+    return msg
+
+
+def ticks_of(angle: float) -> int:
+    return rad_to_ticks(angle)
+
+
+def angle_of(ticks: int) -> float:
+    return ticks_to_rad(ticks)

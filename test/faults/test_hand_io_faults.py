@@ -1,0 +1,126 @@
+"""HandIO's fault rules, in-process against HardwareSim (no ROS): each fix the suite needed.
+
+Fast and pinpointed companions of the end-to-end scenarios: stale readings after a servo-port
+loss, a lost servo holding its whole group, holds clamped into the limits, and torque and stop
+requests that cannot reach the servos saying so.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from bricard_hand_driver.errors import HandError
+from bricard_hand_driver.hand_config import GoalRejectedError
+from bricard_hand_driver.hand_io import CycleResult, HandIO, HandIOSettings
+from bricard_hand_driver.sensor_params import default_calibration
+from bricard_hand_driver.sim.hardware_sim import HardwareSim
+
+from .stackctl import INITIAL, configured_hand
+
+
+@pytest.fixture()
+def rig() -> Iterator[tuple[HardwareSim, HandIO]]:
+    hand = configured_hand()
+    limits = {s.servo_id: (s.min_ticks, s.max_ticks) for s in hand.servos}
+    with HardwareSim(servo_initial_positions=dict(INITIAL), servo_angle_limits=limits,
+                     physics=False, control_socket=False) as sim:
+        assert sim.sensor_port is not None
+        io = HandIO(HandIOSettings(sim.servo_port, sim.sensor_port, adapter_margin_s=0.01,
+                                   reconnect_interval_s=0.05), hand, default_calibration())
+        io.configure(time.monotonic())
+        io.activate()
+        try:
+            yield sim, io
+        finally:
+            io.cleanup()
+
+
+def cycles(io: HandIO, n: int = 1, period: float = 0.005) -> CycleResult:
+    result = io.cycle(time.monotonic())
+    for _ in range(n - 1):
+        time.sleep(period)
+        result = io.cycle(time.monotonic())
+    return result
+
+
+def test_readings_go_stale_when_the_servo_port_vanishes(
+        rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    assert all(j.fresh for j in cycles(io, 3).joints)
+    sim.command("unplug", port="servo")
+    result = cycles(io, 3)
+    assert not result.servo_connected
+    assert result.joints and not any(j.fresh for j in result.joints)
+
+
+def test_a_lost_servo_holds_its_whole_group(rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    sim.command("servo_silence", id=6, on=True)
+    cycles(io, 6)
+    assert "finger_3" in io.stats.lost_servos
+    with pytest.raises(GoalRejectedError, match="finger group is held"):
+        io.set_targets({"finger_1": 0.1})  # another finger alone: refused too
+    assert io.set_targets({"palm_1": 0.0, "palm_2": 0.0, "palm_3": 0.0})  # palm still works
+    sim.command("servo_silence", id=6, on=False)
+    cycles(io, 2)
+    assert not io.stats.lost_servos
+    assert io.set_targets({"finger_1": 0.1})
+
+
+def test_holds_are_clamped_into_the_configured_limits(rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    limit = io.hand.by_name("palm_1").max_ticks
+    io.set_targets({"palm_1": 3.0, "palm_2": 3.0, "palm_3": 3.0})
+    deadline = time.monotonic() + 5.0
+    while sim.command("servo_state", id=1)[0]["position_ticks"] < limit - 1:
+        assert time.monotonic() < deadline
+        cycles(io)
+    sim.command("servo_external_torque", id=1, nm=3.0)  # above stall: back-driven past it
+    while sim.command("servo_state", id=1)[0]["position_ticks"] <= limit + 5:
+        assert time.monotonic() < deadline
+        cycles(io)
+    cycles(io)
+    mark = time.monotonic()
+    assert io.stop() is True  # no ValueError from the bus: the hold is the limit itself
+    goals = [g for g in sim.command("servo_goal_log", since=mark) if g[1] == 1]
+    assert goals and goals[-1][2] == limit
+    assert sim.command("servo_limit_violations")["count"] == 0
+
+
+def test_torque_off_and_stop_refuse_while_disconnected(rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    sim.command("unplug", port="servo")
+    assert io.stop() is False  # the bus does not know yet: the write fails, no exception
+    cycles(io, 2)
+    assert not io.servo_connected
+    with pytest.raises(HandError, match="disconnected"):
+        io.disable_torque()
+    assert io.torque_on
+    mark = time.monotonic()
+    sim.command("replug", port="servo")
+    deadline = time.monotonic() + 3.0
+    while not cycles(io).reconnected:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    positions = {s["id"]: s["position_ticks"] for s in sim.command("servo_state")}
+    goals = {g[1]: g[2] for g in sim.command("servo_goal_log", since=mark)}
+    assert goals == positions  # torque was never really off: the reconnect holds them
+    assert all(s["torque_enabled"] for s in sim.command("servo_state"))
+
+
+def test_reconnect_enforces_a_relax_that_may_not_have_arrived(
+        rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    io.relax()  # best effort (shutdown path): reached the servos here
+    sim.command("servo_set_register", id=4, address=40, value=1)  # one servo still holding
+    sim.command("unplug", port="servo")
+    cycles(io, 2)
+    sim.command("replug", port="servo")
+    deadline = time.monotonic() + 3.0
+    while not cycles(io).reconnected:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert not any(s["torque_enabled"] for s in sim.command("servo_state"))

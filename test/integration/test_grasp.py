@@ -1,0 +1,249 @@
+"""End-to-end grasps: driver, kinematics and grasp controller from install/, on hardware_sim.
+
+Objects are placed, removed and made to slip through the simulator's control socket; the
+test talks to the hand only through the public services, topics and parameters.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from bricard_hand_driver.sim.core import send_control
+from bricard_hand_driver.sim.objects import get_object
+from bricard_hand_msgs_py import names, qos
+
+from .harness import Process, ros_test_node, start_node, start_sim, wait_for
+
+TARGET = 2.0
+FINGER_IDS = (4, 5, 6)
+
+
+@dataclass
+class Stack:
+    ports: dict[str, Any]
+    procs: list[Process]
+    node: Any
+    states: list[tuple[float, str]] = field(default_factory=list)
+    forces: list[list[tuple[float, float]]] = field(default_factory=lambda: [[], [], []])
+
+    def control(self, cmd: str, **args: Any) -> Any:
+        return send_control(self.ports["control"], {"cmd": cmd, **args})
+
+    @property
+    def state(self) -> str:
+        return self.states[-1][1] if self.states else ""
+
+    def call(self, client: Any) -> Trigger.Response:
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(Trigger.Request())
+        return wait_for(lambda: future.result() if future.done() else None, 10, "service reply")
+
+    def wait_state(self, wanted: set[str], timeout: float) -> str:
+        return wait_for(lambda: self.state if self.state in wanted else None, timeout,
+                        f"grasp/state in {sorted(wanted)} (now {self.state!r})")
+
+    def set_params(self, **values: Any) -> Any:
+        params = []
+        for name, value in values.items():
+            if isinstance(value, str):
+                pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+            else:
+                pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+            params.append(Parameter(name=name, value=pv))
+        assert self.param_client.wait_for_service(timeout_sec=10)
+        future = self.param_client.call_async(SetParameters.Request(parameters=params))
+        return wait_for(lambda: future.result() if future.done() else None, 10, "set_parameters")
+
+    def place(self, name: str) -> None:
+        """Put ``name`` in the hand and tell the controller its size (palm_mode auto)."""
+        self.control("object_place", name=name)
+        assert self.set_params(object_size=get_object(name).size_m).results[0].successful
+
+    def open_hand(self) -> None:
+        if self.state not in {"idle"}:
+            self.call(self.release)
+            self.wait_state({"idle"}, 5)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    tmp = tmp_path_factory.mktemp("grasp")
+    sim, ports = start_sim(tmp)
+    params = {"servo_port": ports["servo_port"], "sensor_port": ports["sensor_port"]}
+    procs = [
+        start_node(tmp, "bricard_hand_driver", "driver_node", params),
+        start_node(tmp, "bricard_hand_kinematics", "kinematics_node"),
+        start_node(tmp, "bricard_hand_driver", "grasp_node"),
+    ]
+    with ros_test_node("test_grasp") as node:
+        s = Stack(ports, procs, node)
+        node.create_subscription(
+            String, names.GRASP_STATE, lambda m: s.states.append((time.monotonic(), m.data)),
+            qos.LATCHED,
+        )
+        for i, topic in enumerate(names.FINGER_FORCES):
+            node.create_subscription(
+                WrenchStamped, topic,
+                lambda m, i=i: s.forces[i].append((time.monotonic(), m.wrench.force.z)),
+                qos.STATE,
+            )
+        s.grasp = node.create_client(Trigger, names.GRASP)
+        s.release = node.create_client(Trigger, names.RELEASE)
+        s.grasp_stop = node.create_client(Trigger, names.GRASP_STOP)
+        s.param_client = node.create_client(
+            SetParameters, f"{names.GRASP_NODE}/set_parameters"
+        )
+        try:
+            wait_for(lambda: s.state == "idle", 30, "grasp controller idle")
+            wait_for(lambda: all(s.forces), 30, "fingertip forces from the driver")
+            yield s
+        finally:
+            for proc in reversed(procs):
+                proc.stop()
+            sim.stop()
+
+
+def _peak_and_final(stack: Stack, since: float) -> tuple[list[float], list[float]]:
+    peaks, finals = [], []
+    for series in stack.forces:
+        values = [f for t, f in series if t >= since]
+        peaks.append(max(values))
+        finals.append(sum(values[-20:]) / len(values[-20:]))
+    return peaks, finals
+
+
+@pytest.mark.parametrize("obj", ["sphere_80", "plush_toy", "apple"])
+def test_grasp_reaches_and_holds_the_target_force(stack: Stack, obj: str) -> None:
+    stack.open_hand()
+    stack.place(obj)
+    mark = time.monotonic()
+    reply = stack.call(stack.grasp)
+    assert reply.success, reply.message
+    stack.wait_state({"holding"}, 15)
+    time.sleep(1.0)
+    assert stack.state == "holding"
+    peaks, finals = _peak_and_final(stack, mark)
+    for i in range(3):
+        assert abs(finals[i] - TARGET) <= 0.10 * TARGET, f"finger {i + 1}: {finals[i]:.3f} N"
+        assert peaks[i] <= 1.15 * TARGET, f"finger {i + 1} overshot to {peaks[i]:.3f} N"
+    reply = stack.call(stack.release)
+    assert reply.success, reply.message
+    stack.wait_state({"idle"}, 5)
+    time.sleep(0.3)
+    assert all(abs(f[-1][1]) < 0.1 for f in stack.forces), "fingers still pressing after release"
+
+
+def test_grasp_while_grasping_is_refused_with_a_reason(stack: Stack) -> None:
+    stack.open_hand()
+    stack.place("sphere_80")
+    assert stack.call(stack.grasp).success
+    reply = stack.call(stack.grasp)
+    assert not reply.success and reply.message
+    stack.wait_state({"holding"}, 15)
+    stack.call(stack.release)
+    stack.wait_state({"idle"}, 5)
+
+
+def test_empty_hand_ends_empty(stack: Stack) -> None:
+    stack.open_hand()
+    stack.control("object_remove")
+    assert stack.call(stack.grasp).success
+    stack.wait_state({"empty"}, 15)
+
+
+def test_object_removed_while_holding_is_lost(stack: Stack) -> None:
+    stack.open_hand()
+    stack.place("sphere_80")
+    assert stack.call(stack.grasp).success
+    stack.wait_state({"holding"}, 15)
+    stack.control("object_remove")
+    stack.wait_state({"lost"}, 3)
+
+
+def test_slip_is_resqueezed_or_lost(stack: Stack) -> None:
+    stack.open_hand()
+    stack.place("sphere_80")
+    assert stack.call(stack.grasp).success
+    stack.wait_state({"holding"}, 15)
+    mark = time.monotonic()
+    stack.control("object_slip", rate_m_s=0.002)
+    wait_for(lambda: any(s == "squeezing" and t > mark for t, s in stack.states), 5,
+             "a re-squeeze after the slip")
+    stack.wait_state({"holding", "lost"}, 10)
+    stack.control("object_slip", rate_m_s=0.0)
+
+
+def test_stalled_sensor_stream_faults_and_stops_the_fingers(stack: Stack) -> None:
+    stack.open_hand()
+    stack.control("object_remove")
+    assert stack.call(stack.grasp).success
+    stack.wait_state({"closing"}, 5)
+    time.sleep(0.2)
+    stall_at = time.monotonic()
+    stack.control("sensor_stall", on=True)
+    try:
+        stack.wait_state({"fault"}, 2)
+        time.sleep(0.3)
+        goals = stack.control("servo_goal_log", since=stall_at + 0.15)
+        finger_goals = {(sid, ticks) for _, sid, ticks in goals if int(sid) in FINGER_IDS}
+        # after 150 ms at most the one hold goal per finger: no further closing
+        per_finger: dict[int, set[int]] = {}
+        for sid, ticks in finger_goals:
+            per_finger.setdefault(int(sid), set()).add(int(ticks))
+        assert all(len(v) <= 1 for v in per_finger.values()), per_finger
+        states = {s["id"]: s for s in stack.control("servo_state")}
+        assert not any(states[i]["moving"] for i in FINGER_IDS)
+    finally:
+        stack.control("sensor_stall", on=False)
+    stack.call(stack.release)
+    stack.wait_state({"idle"}, 5)
+
+
+def test_stop_writes_no_further_finger_goals(stack: Stack) -> None:
+    stack.open_hand()
+    stack.control("object_remove")
+    assert stack.call(stack.grasp).success
+    stack.wait_state({"closing"}, 5)
+    reply = stack.call(stack.grasp_stop)
+    assert reply.success, reply.message
+    time.sleep(0.1)
+    mark = time.monotonic()
+    time.sleep(0.5)
+    goals = stack.control("servo_goal_log", since=mark)
+    assert [g for g in goals if int(g[1]) in FINGER_IDS] == []
+    assert stack.state == "idle"
+
+
+def test_parameters_out_of_range_are_refused_with_a_reason(stack: Stack) -> None:
+    result = stack.set_params(target_force=500.0).results[0]
+    assert not result.successful and result.reason
+    result = stack.set_params(palm_mode="sideways").results[0]
+    assert not result.successful and "palm_mode" in result.reason
+    result = stack.set_params(contact_threshold=3.0).results[0]  # above target_force
+    assert not result.successful and "contact_threshold" in result.reason
+
+
+def test_changed_target_force_applies_to_the_next_grasp(stack: Stack) -> None:
+    stack.open_hand()
+    assert stack.set_params(target_force=3.0).results[0].successful
+    try:
+        stack.place("sphere_80")
+        mark = time.monotonic()
+        assert stack.call(stack.grasp).success
+        stack.wait_state({"holding"}, 15)
+        time.sleep(1.0)
+        _, finals = _peak_and_final(stack, mark)
+        assert all(abs(f - 3.0) <= 0.3 for f in finals), finals
+    finally:
+        stack.set_params(target_force=TARGET)
+        stack.open_hand()
