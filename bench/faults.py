@@ -40,7 +40,7 @@ from faults.scenarios import (  # noqa: E402
     summary,
     table,
 )
-from faults.stackctl import FaultStack  # noqa: E402
+from faults.stackctl import FaultStack, sigterm_as_interrupt  # noqa: E402
 
 
 def main() -> int:
@@ -69,27 +69,28 @@ def main() -> int:
     stack = FaultStack(base)
     t0 = time.monotonic()
     outcomes = []
-    try:
-        stack.start()
-        print(f"== {len(chosen)} scenarios, {durations.name} durations, stack up in "
-              f"{time.monotonic() - t0:.1f} s", flush=True)
-        for sc in chosen:
-            out = run_scenario(stack, sc, durations)
-            outcomes.append(out)
-            verdict = f"skipped: {out.skipped}" if out.skipped else (
-                "survived" if out.survived else "NOT SURVIVED")
-            print(f"-- {sc.key}: {verdict} ({out.elapsed_s:.1f} s)", flush=True)
-            for line in out.failures:
-                print(f"     FAIL {line}", flush=True)
-            if args.verbose or out.failures:
-                for line in out.notes:
-                    print(f"     note {line}", flush=True)
-    finally:
-        stack.stop()
-        if tmp is None:
-            print(f"logs kept in {base}")
-        else:
-            tmp.cleanup()
+    with sigterm_as_interrupt():  # a terminated bench still stops its nodes
+        try:
+            stack.start()
+            print(f"== {len(chosen)} scenarios, {durations.name} durations, stack up in "
+                  f"{time.monotonic() - t0:.1f} s", flush=True)
+            for sc in chosen:
+                out = run_scenario(stack, sc, durations)
+                outcomes.append(out)
+                verdict = f"skipped: {out.skipped}" if out.skipped else (
+                    "survived" if out.survived else "NOT SURVIVED")
+                print(f"-- {sc.key}: {verdict} ({out.elapsed_s:.1f} s)", flush=True)
+                for line in out.failures:
+                    print(f"     FAIL {line}", flush=True)
+                if args.verbose or out.failures:
+                    for line in out.notes:
+                        print(f"     note {line}", flush=True)
+        finally:
+            stack.stop()
+            if tmp is None:
+                print(f"logs kept in {base}")
+            else:
+                tmp.cleanup()
     print()
     print(table(outcomes))
     print(f"total {time.monotonic() - t0:.0f} s")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import math
 import os
 import statistics
@@ -43,6 +44,7 @@ os.environ.setdefault("BRICARD_WS", str(ROOT))
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -90,6 +92,9 @@ class Trial:
     goals: list[list[float]]  # [t, servo id, ticks]
     hold_samples: list[dict[str, Any]] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)  # the grasp node's state log lines
+    # --breakdown: what this process saw of the topics in between (monotonic clock)
+    force_msgs: list[list[tuple[float, float, float]]] = field(default_factory=list)
+    target_msgs: list[tuple[float, list[str], list[float]]] = field(default_factory=list)
 
     @property
     def final_state(self) -> str:
@@ -133,6 +138,32 @@ class Trial:
                 out.append(1000.0 * (t_react - t_cross))
         return out
 
+    def stages_ms(self, finger: int) -> tuple[float, float, float, float] | None:
+        """crossing -> driver stamps the force (its cycle) -> it arrives here (~ at the grasp
+        node) -> the pulled-back target arrives here (~ at the driver) -> the goal on the bus."""
+        t_cross, t_bus = self.crossing(finger), self.reaction(finger)
+        if t_cross is None or t_bus is None or not self.force_msgs:
+            return None
+        msg = next(((a, st) for a, st, f in self.force_msgs[finger]
+                    if a >= self.t_request and f >= self.threshold_n), None)
+        if msg is None:
+            return None
+        t_arrive, t_stamp = msg
+        name = f"finger_{finger + 1}"
+        highest, t_target = None, None
+        for a, names_, positions in self.target_msgs:
+            if a < self.t_request or name not in names_:
+                continue
+            g = positions[names_.index(name)]
+            if a >= t_arrive and highest is not None and g < highest - 1e-4:
+                t_target = a
+                break
+            highest = g if highest is None else max(highest, g)
+        if t_target is None:
+            return None
+        return tuple(1000.0 * x for x in (t_stamp - t_cross, t_arrive - t_stamp,
+                                            t_target - t_arrive, t_bus - t_target))
+
     def peaks(self) -> list[float]:
         return [max((e[1 + i] for e in self.forces), default=0.0) for i in range(3)]
 
@@ -164,7 +195,7 @@ class Trial:
 class GraspSession:
     """The whole stack on the simulator, driven through the public interface only."""
 
-    def __init__(self, tmp: Path, seed: int = 0) -> None:
+    def __init__(self, tmp: Path, seed: int = 0, breakdown: bool = False) -> None:
         self.tmp = tmp
         self.sim, self.ports = start_sim(tmp, "--record", "--seed", str(seed))
         params = {"servo_port": self.ports["servo_port"],
@@ -187,6 +218,27 @@ class GraspSession:
             lambda m: self.palm_l3.append((time.monotonic(), m.position[2])), qos.STATE,
         )
         self.palm_pub = self.node.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
+        self.force_msgs: list[list[tuple[float, float, float]]] = [[], [], []]
+        self.target_msgs: list[tuple[float, list[str], list[float]]] = []
+        if breakdown:  # the driver stamps on the wall clock; this converts to monotonic
+            offset = time.time() - time.monotonic()
+            latest = copy.copy(qos.STATE)
+            latest.depth = 1
+            for i, topic in enumerate(names.FINGER_FORCES):
+                self.node.create_subscription(
+                    WrenchStamped, topic,
+                    lambda m, i=i: self.force_msgs[i].append((
+                        time.monotonic(),
+                        m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - offset,
+                        m.wrench.force.z)),
+                    latest,
+                )
+            self.node.create_subscription(
+                JointState, names.SERVO_TARGETS,
+                lambda m: self.target_msgs.append(
+                    (time.monotonic(), list(m.name), list(m.position))),
+                qos.COMMAND,
+            )
         self.grasp_srv = self.node.create_client(Trigger, names.GRASP)
         self.release_srv = self.node.create_client(Trigger, names.RELEASE)
         self.param_srv = self.node.create_client(
@@ -292,9 +344,18 @@ class GraspSession:
         goals = self.control("servo_goal_log", since=t_request)
         states = [s for s in self.states[n_states:]]
         trial = Trial(obj, palm_mode, target_n, threshold_n, t_request, t_end, states,
-                      forces, goals, samples, self.grasp_log()[n_log:])
+                      forces, goals, samples, [],
+                      [[m for m in f if m[0] >= t_request] for f in self.force_msgs],
+                      [m for m in self.target_msgs if m[0] >= t_request])
+        for f in self.force_msgs:
+            f.clear()
+        self.target_msgs.clear()
         self.release()
         self.control("object_remove")
+        # read after the release: the node's log lines of the grasp have been written by now
+        log = self.grasp_log()[n_log:]
+        trial.reasons = log[: next((k for k, line in enumerate(log)
+                                    if line.startswith("releasing")), len(log))]
         return trial
 
     def close(self) -> None:
@@ -306,9 +367,9 @@ class GraspSession:
 
 
 @contextlib.contextmanager
-def session(prefix: str, seed: int = 0) -> Iterator[GraspSession]:
+def session(prefix: str, seed: int = 0, breakdown: bool = False) -> Iterator[GraspSession]:
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp_name:
-        s = GraspSession(Path(tmp_name), seed)
+        s = GraspSession(Path(tmp_name), seed, breakdown)
         try:
             yield s
         finally:
@@ -327,12 +388,15 @@ def main() -> int:
     parser.add_argument("--target", type=float, default=2.0, help="target_force [N]")
     parser.add_argument("--hold", type=float, default=1.0, help="seconds held before release")
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (sensor noise)")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also subscribe to the forces and servo/targets and split the "
+                        "contact->reaction latency into its stages (adds load)")
     args = parser.parse_args()
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
     for name in objects:
         get_object(name)  # fail early on a typo
     trials: list[Trial] = []
-    with session("bench-grasp-", args.seed) as s:
+    with session("bench-grasp-", args.seed, args.breakdown) as s:
         for rep in range(args.repeat):
             for name in objects:
                 trial = s.grasp(name, target_n=args.target, hold_s=args.hold)
@@ -371,6 +435,15 @@ def main() -> int:
     print(f"grasps held: {len(held)}/{len(trials)}" + (f" (not held: {missed})" if missed else ""))
     print(f"contact->reaction over {len(all_lat)} finger contacts: p50 {p50:.1f} ms, "
           f"p99 {p99:.1f} ms, max {max(all_lat, default=math.nan):.1f} ms")
+    if args.breakdown:
+        stages = [st for t in trials for i in range(3) if (st := t.stages_ms(i)) is not None]
+        labels = ("crossing -> driver's force message", "-> arrival (grasp node side)",
+                  "-> pulled-back target arrives (driver side)", "-> goal on the bus")
+        print(f"  stages over {len(stages)} contacts (p50 / p90 / max ms):")
+        for k, label in enumerate(labels):
+            col = [st[k] for st in stages]
+            print(f"    {label:<46} {percentile(col, 50):6.1f} {percentile(col, 90):6.1f} "
+                  f"{max(col, default=math.nan):6.1f}")
     for key, value in (("contact_reaction_ms_p99", p99), ("overshoot_pct", overshoot),
                        ("steady_error_pct", steady)):
         bar = BARS[key]

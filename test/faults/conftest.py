@@ -6,14 +6,15 @@ from collections.abc import Iterator
 
 import pytest
 
-from .stackctl import FaultStack
+from .stackctl import FaultStack, sigterm_as_interrupt
 
 
 @pytest.fixture(scope="session")
 def fault_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultStack]:
     stack = FaultStack(tmp_path_factory.mktemp("faults"))
-    stack.start()
-    try:
-        yield stack
-    finally:
-        stack.stop()
+    with sigterm_as_interrupt():
+        stack.start()
+        try:
+            yield stack
+        finally:
+            stack.stop()

@@ -12,13 +12,15 @@ counter means exactly "a goal outside the configured limits reached a servo".
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import math
 import os
+import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -70,6 +72,24 @@ NODES = {
 }
 NODE_NAMES = {"driver": names.DRIVER_NODE, "kinematics": names.KINEMATICS_NODE,
               "grasp": names.GRASP_NODE}
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While active, SIGTERM raises KeyboardInterrupt in the main thread, so a terminated test
+    session or bench still stops the nodes it started (they run in their own sessions)."""
+    def interrupt(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread: leave it alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def grasp_installed() -> bool:
@@ -199,6 +219,8 @@ class FaultStack:
     # -- processes ------------------------------------------------------------------------------
     def start(self) -> None:
         """Start the simulator, the client node and every node; wait until all are working."""
+        if self.runs == 0:
+            atexit.register(self.stop)  # no orphaned nodes if the session ends abnormally
         self.runs += 1
         tmp = self.base / f"run{self.runs}"
         tmp.mkdir(parents=True, exist_ok=True)
@@ -232,9 +254,10 @@ class FaultStack:
         return proc
 
     def stop(self) -> None:
-        for proc in reversed(list(self.procs.values())):
+        """Stop every node ever started here (a replaced one may still run), then the sim."""
+        for proc in reversed(self.all_procs):
             with contextlib.suppress(Exception):
-                proc.stop()
+                proc.stop()  # returns at once for one already stopped
         self.procs.clear()
         self.all_procs.clear()
         if self._client_cm is not None:

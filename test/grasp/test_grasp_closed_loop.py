@@ -1,11 +1,15 @@
-"""Closed loop, no ROS: the grasp machine against the hand physics with a simple servo model.
+"""Closed loop, no ROS: the grasp machine against the hand physics, on two rigs.
 
-The rig: physics at 1 kHz; each finger servo follows its goal with a P law (40 1/s) under a
-4.7 rad/s speed limit (STS3215 at 7.4 V), does not advance once the tendon torque reaches
-its limit, and reports its position in 4096-step ticks and its load as a fraction of 1.9 N m.
-The fingertip sensors are sampled at 100 Hz with 0.02 N of noise and reach the machine one
-sample late; the machine steps at 100 Hz.  The palm height follows the commanded mode at
-once (the kinematics node's presets).
+``Rig``, the simple one: physics at 1 kHz; each finger servo follows its goal with a P law
+(40 1/s) under a 4.7 rad/s speed limit (STS3215 at 7.4 V), does not advance once the tendon
+torque reaches its limit, and reports its position in 4096-step ticks and its load as a
+fraction of 1.9 N m.  The fingertip sensors are sampled at 100 Hz with 0.02 N of noise and
+reach the machine one sample late; the machine steps at 100 Hz.  The palm height follows the
+commanded mode at once (the kinematics node's presets).
+
+``StackRig`` (below) has the real stack's timing: the simulator's servo motion model, the
+500 Hz board and the driver's 200 Hz cycle, and late, jittery delivery of the readings.
+The first force loop passed on ``Rig`` and failed on the stack; ``StackRig`` catches that.
 """
 
 from __future__ import annotations

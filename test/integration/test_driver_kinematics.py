@@ -78,6 +78,12 @@ def hand(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hand]:
             wait_for(lambda: h.joint_states, 30, "joint_states from the driver")
             wait_for(lambda: h.height_pub.get_subscription_count() > 0, 10, "kinematics node")
             wait_for(lambda: h.targets_pub.get_subscription_count() > 0, 10, "driver subscribed")
+            # The kinematics node's own servo/targets publisher must be discovered too, or the
+            # first height command is published before the driver hears it (and is lost).
+            wait_for(lambda: any(i.node_name == names.KINEMATICS_NODE for i in
+                                 node.get_publishers_info_by_topic(names.SERVO_TARGETS)),
+                     10, "the kinematics node's servo/targets publisher")
+            time.sleep(0.5)  # the driver's side of that discovery
             yield h
         finally:
             for proc in (kinematics, driver, sim):
@@ -97,12 +103,13 @@ def _settle_on_height(hand: Hand, height: float) -> None:
         pos = hand.positions()
         return all(abs(pos[i] - t) <= 2 for i, t in zip(PALM_IDS, expected, strict=True))
 
-    wait_for(reached, 1.0, f"palm servos at transmission(IK({height})) = {expected} ticks")
+    # Not a timing test: the move itself takes ~0.3 s, the rest is margin for a loaded host.
+    wait_for(reached, 5.0, f"palm servos at transmission(IK({height})) = {expected} ticks")
 
     def palm_reports() -> bool:
         return bool(hand.palm_state) and abs(hand.palm_state[-1].position[2] - height) <= 5e-4
 
-    wait_for(palm_reports, 1.0, f"palm/state L3 = {height} m within 0.5 mm")
+    wait_for(palm_reports, 2.0, f"palm/state L3 = {height} m within 0.5 mm")
 
 
 def test_01_startup_writes_no_goal_but_the_present_positions(hand: Hand) -> None:

@@ -222,6 +222,9 @@ class DriverNode(LifecycleNode):
         if io is None:
             return
         now = time.monotonic()
+        # Stamped when the cycle starts reading (the acquisition time): a thread preempted
+        # between the read and the publish must not make what it read look newer than it is.
+        stamp = self.get_clock().now().to_msg()
         result = io.cycle(now)
         self._last_cycle = result
         self._cycle_times.append(now)
@@ -229,7 +232,6 @@ class DriverNode(LifecycleNode):
             del self._cycle_times[:200]
         if result.reconnected:
             self.get_logger().info("servo bus back: positions re-read and held")
-        stamp = self.get_clock().now().to_msg()
         fresh = [j for j in result.joints if j.fresh]
         if fresh:
             self._joint_pub.publish(

@@ -684,8 +684,9 @@ def _regulate(
     """One force-loop update on a fresh sample: returns the track and a new goal (or None).
 
     Integral action on the goal, in physical units: the goal moves at
-    ``force_gain_per_s * (setpoint - F) / k_est`` rad/s over the time the sample stands for,
-    bounded to ``max_goal_rate_rad_s``.  Anti wind-up: the goal never runs more than
+    ``force_gain_per_s * (setpoint - F_predicted) / k_est`` rad/s over the time the sample
+    stands for, bounded to ``max_goal_rate_rad_s``; ``F_predicted = F + k_est * (goal -
+    present)`` is the force once the servo has arrived.  Anti wind-up: the goal never runs more than
     ``max_goal_lead_rad`` ahead of (or behind) the present angle, the integration simply
     pauses there while the servo catches up; and never beyond the advance, travel or load
     ceilings.  A finger whose force is gone goes back to approaching.
