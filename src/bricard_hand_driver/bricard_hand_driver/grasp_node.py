@@ -279,6 +279,11 @@ class GraspNode(Node):
         return response
 
     def _on_grasp(self, _req: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        # The preshape goals go out once: published before the driver has discovered this
+        # node (right after start-up) they would be lost and the grasp would time out.
+        if self._targets_pub.get_subscription_count() == 0:
+            return self._reply(response, (False, f"no driver is subscribed to "
+                                          f"{names.SERVO_TARGETS} yet: try again shortly"))
         with self._lock:
             result = self.controller.request_grasp(time.monotonic(), self.params)
         return self._reply(response, result)

@@ -9,6 +9,7 @@ valid range and nothing is published for it.  It also draws the measured palm fo
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -46,6 +47,14 @@ class KinematicsNode(Node):
                 ),
                 Param("frame_id", "palm_base", "frame of palm/markers (the M-triangle plane)"),
                 Param("marker_rate", 10.0, "palm/markers rate [Hz]; 0 disables", 0.0, 100.0),
+                Param(
+                    "pending_timeout",
+                    2.0,
+                    "a command that arrives before the driver subscribes to servo/targets is "
+                    "sent when it does, if that is within this time [s]; later it is dropped",
+                    0.0,
+                    10.0,
+                ),
             ],
         )
         palm_values = declare_all(self, palm_params())
@@ -54,6 +63,8 @@ class KinematicsNode(Node):
         self.workspace = PalmWorkspace(palm, transmission, presets, own["workspace_margin"])
         self._frame_id = str(own["frame_id"])
         self._measured_l1: float | None = None
+        self._pending_timeout = float(own["pending_timeout"])
+        self._pending: tuple[float, tuple[float, float, float]] | None = None  # (since, angles)
 
         self._targets_pub = self.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
         self._markers_pub = self.create_publisher(MarkerArray, names.PALM_MARKERS, qos.MARKERS)
@@ -62,6 +73,7 @@ class KinematicsNode(Node):
         self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, qos.STATE)
         if own["marker_rate"] > 0:
             self.create_timer(1.0 / own["marker_rate"], self._publish_markers)
+        self.create_timer(0.02, self._flush_pending)
         low, high = self.workspace.height_limits
         self.get_logger().info(
             f"palm height commands accepted in [{low:.4f}, {high:.4f}] m; presets "
@@ -85,8 +97,33 @@ class KinematicsNode(Node):
         self._publish_targets(angles)
 
     def _publish_targets(self, angles: tuple[float, float, float]) -> None:
+        # Published to nobody, a command would be lost without a trace: right after start-up
+        # the driver may not have discovered this publisher yet (seen: the first command of
+        # a fresh stack lost).  Keep the newest one until the driver is there, briefly.
+        if self._targets_pub.get_subscription_count() == 0:
+            if self._pending is None:
+                self.get_logger().info(
+                    f"no driver subscribed to {names.SERVO_TARGETS} yet: the newest palm "
+                    f"command goes out when it is (within {self._pending_timeout:g} s)"
+                )
+            self._pending = (time.monotonic(), angles)
+            return
+        self._pending = None
         stamp = self.get_clock().now().to_msg()
         self._targets_pub.publish(converters.joint_state(names.PALM_SERVOS, angles, stamp=stamp))
+
+    def _flush_pending(self) -> None:
+        if self._pending is None:
+            return
+        since, angles = self._pending
+        if time.monotonic() - since > self._pending_timeout:
+            self._pending = None
+            self.get_logger().warning(
+                f"palm command dropped: no driver subscribed to {names.SERVO_TARGETS} within "
+                f"{self._pending_timeout:g} s"
+            )
+        elif self._targets_pub.get_subscription_count() > 0:
+            self._publish_targets(angles)
 
     def _on_palm_state(self, msg: JointState) -> None:
         if msg.name and msg.name[0] == names.PALM_STATE_NAMES[0] and msg.position:
