@@ -195,11 +195,14 @@ class Trial:
 class GraspSession:
     """The whole stack on the simulator, driven through the public interface only."""
 
-    def __init__(self, tmp: Path, seed: int = 0, breakdown: bool = False) -> None:
+    def __init__(self, tmp: Path, seed: int = 0, breakdown: bool = False,
+                 force_rate: float | None = None) -> None:
         self.tmp = tmp
         self.sim, self.ports = start_sim(tmp, "--record", "--seed", str(seed))
-        params = {"servo_port": self.ports["servo_port"],
-                  "sensor_port": self.ports["sensor_port"]}
+        params: dict[str, Any] = {"servo_port": self.ports["servo_port"],
+                                  "sensor_port": self.ports["sensor_port"]}
+        if force_rate is not None:
+            params["force_rate"] = force_rate
         self.procs: list[Process] = [
             start_node(tmp, "bricard_hand_driver", "driver_node", params),
             start_node(tmp, "bricard_hand_kinematics", "kinematics_node"),
@@ -367,9 +370,10 @@ class GraspSession:
 
 
 @contextlib.contextmanager
-def session(prefix: str, seed: int = 0, breakdown: bool = False) -> Iterator[GraspSession]:
+def session(prefix: str, seed: int = 0, breakdown: bool = False,
+            force_rate: float | None = None) -> Iterator[GraspSession]:
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp_name:
-        s = GraspSession(Path(tmp_name), seed, breakdown)
+        s = GraspSession(Path(tmp_name), seed, breakdown, force_rate)
         try:
             yield s
         finally:
@@ -391,12 +395,14 @@ def main() -> int:
     parser.add_argument("--breakdown", action="store_true",
                         help="also subscribe to the forces and servo/targets and split the "
                         "contact->reaction latency into its stages (adds load)")
+    parser.add_argument("--force-rate", type=float, default=None,
+                        help="the driver's force_rate [Hz] (default: its own, 500)")
     args = parser.parse_args()
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
     for name in objects:
         get_object(name)  # fail early on a typo
     trials: list[Trial] = []
-    with session("bench-grasp-", args.seed, args.breakdown) as s:
+    with session("bench-grasp-", args.seed, args.breakdown, args.force_rate) as s:
         for rep in range(args.repeat):
             for name in objects:
                 trial = s.grasp(name, target_n=args.target, hold_s=args.hold)

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from bricard_hand_driver.grasp import GraspParams
-from bricard_hand_driver.grasp_node import FIELD_OF
+from bricard_hand_driver.grasp_node import FIELD_OF, NODE_PARAMS
 from bricard_hand_driver.hand_config import HandConfig
 from bricard_hand_driver.sensor.calibration import CalibrationConfig, flatten
 from bricard_hand_kinematics.config import palm_from_params
@@ -37,7 +37,9 @@ def test_parameter_file_builds_every_node_configuration(name: str) -> None:
     assert transmission.servo_names == ("palm_1", "palm_2", "palm_3")
     CalibrationConfig.from_parameters({k: v for k, v in driver.items() if k.startswith("sensor")})
     grasp = _node_params(doc, "grasp_controller")
-    fields = {FIELD_OF.get(k, k): v for k, v in grasp.items() if not k.startswith("palm.")}
+    own = {p.name for p in NODE_PARAMS}  # the node's own parameters, not the machine's
+    fields = {FIELD_OF.get(k, k): v for k, v in grasp.items()
+              if not k.startswith("palm.") and k not in own}
     params = GraspParams.from_mapping(fields)
     for i, finger in enumerate(("finger_1", "finger_2", "finger_3")):
         spec = hand.by_name(finger)

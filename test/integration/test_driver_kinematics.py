@@ -17,6 +17,7 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
 
 from bricard_hand_driver.feetech.units import rad_to_ticks
 from bricard_hand_driver.sim.core import send_control
@@ -190,3 +191,19 @@ def test_06_stop_holds_every_servo_where_it_is(hand: Hand) -> None:
     time.sleep(0.3)
     assert hand.positions() == first, "servos kept moving after stop"
     assert not any(s["moving"] for s in hand.control("servo_state"))
+
+
+def test_07_palm_markers_draw_the_measured_palm_while_someone_listens(hand: Hand) -> None:
+    seen: list[MarkerArray] = []
+    sub = hand.node.create_subscription(MarkerArray, names.PALM_MARKERS, seen.append, qos.MARKERS)
+    try:
+        hand.mode_pub.publish(String(data="half"))
+        _settle_on_height(hand, PRESETS["half"])
+        mark = len(seen)
+        wait_for(lambda: len(seen) > mark + 2, 5.0, "palm/markers (10 Hz)")
+        markers = seen[-1].markers
+        assert markers and all(m.header.frame_id == "palm_base" for m in markers)
+        top = max(p.z for m in markers for p in m.points)
+        assert abs(top - hand.palm_state[-1].position[2]) < 1e-3, "markers not at the palm height"
+    finally:
+        hand.node.destroy_subscription(sub)

@@ -63,8 +63,8 @@ def test_a_palm_command_before_the_driver_is_sent_when_it_appears(lone_nodes: An
     seen = _targets_seen_after_subscribing(node, 0.05, delay=0.0)
     assert len(seen) == 1, f"expected the one pending command, saw {len(seen)}"
     assert list(seen[0].name) == list(names.PALM_SERVOS)
-    log = (tmp / "kinematics_node.log").read_text()
-    assert "no driver subscribed" in log
+    wait_for(lambda: "no driver subscribed" in (tmp / "kinematics_node.log").read_text(), 5,
+             "the kinematics node saying it keeps the command")
 
 
 def test_a_palm_command_older_than_the_timeout_is_dropped_with_a_warning(

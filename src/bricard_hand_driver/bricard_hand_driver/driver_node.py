@@ -5,9 +5,12 @@ enables torque; deactivate relaxes; cleanup closes the ports.  With ``auto_start
 the node runs configure and activate itself, retrying until the hardware is there, so a
 plain ``ros2 run`` gives a working hand.
 
-A fixed-rate bus cycle reads the servos and the fingertip board and publishes what it read;
-a servo target is written from its own callback the moment it arrives.  Everything about
-bytes, limits and reconnection lives in :class:`~bricard_hand_driver.hand_io.HandIO`.
+Two threads of its own: a fixed-rate bus cycle reads the servos and publishes joint_states
+and the palm state; a sensor thread wakes when the fingertip board's bytes arrive and
+publishes each new set of forces at once (a contact reaches the grasp controller within
+about a board frame, not a bus cycle later).  A servo target is written from its own callback
+the moment it arrives.  Everything about bytes, limits and reconnection lives in
+:class:`~bricard_hand_driver.hand_io.HandIO`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, Float64MultiArray
@@ -33,7 +36,7 @@ from bricard_hand_msgs_py.runtime import run_node
 from .errors import HandError
 from .feetech.control_table import error_names
 from .hand_config import GoalRejectedError, HandConfig
-from .hand_io import CycleResult, HandIO, HandIOSettings
+from .hand_io import HandIO, HandIOSettings, ServoCycle
 from .palm_state import PalmEstimator
 from .sensor.calibration import CalibrationConfig
 from .sensor_params import sensor_params
@@ -53,6 +56,8 @@ DRIVER_PARAMS = [
     Param("feedback_loss_cycles", 3, "missed reads before a servo counts as lost", 1, 100),
     Param("reconnect_interval", 0.2, "seconds between reconnect attempts", 0.01, 10.0),
     Param("sensor_stale_timeout", 0.1, "sensor data older than this is stale [s]", 0.01, 5.0),
+    Param("force_rate", 500.0, "highest finger_N/force rate [Hz]: each new board sample is "
+          "published as it arrives, at most this often", 1.0, 2000.0),
     Param("frame_prefix", "", "prefix of the fingertip frame ids (e.g. 'left_')"),
     Param("servos.names", list(names.SERVO_NAMES), "servo names", read_only=True),
     # Read-only: the goal limits are the driver's last line of defence; a run-time change
@@ -83,11 +88,10 @@ class DriverNode(LifecycleNode):
         self.calibration = CalibrationConfig.from_parameters(sensor_values)
         self.io: HandIO | None = None
         self._cmd_group = MutuallyExclusiveCallbackGroup()
-        self._cycle_thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
         self._cycle_stop = threading.Event()
-        self._last_cycle: CycleResult | None = None
+        self._last_cycle: ServoCycle | None = None
         self._cycle_times: list[float] = []
-        self._last_forces: tuple[float, ...] | None = None
         self._frames = [f"{self.p['frame_prefix']}{n}_tip" for n in names.FINGER_SERVOS]
 
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
@@ -161,10 +165,12 @@ class DriverNode(LifecycleNode):
             self.get_logger().error(f"activate failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._cycle_stop.clear()
-        self._cycle_thread = threading.Thread(
-            target=self._cycle_loop, name="bus-cycle", daemon=True
-        )
-        self._cycle_thread.start()
+        self._threads = [
+            threading.Thread(target=self._cycle_loop, name="bus-cycle", daemon=True),
+            threading.Thread(target=self._sensor_loop, name="sensor-stream", daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
         self.get_logger().info("active: goals set to present positions, torque on")
         return super().on_activate(state)
 
@@ -192,9 +198,9 @@ class DriverNode(LifecycleNode):
 
     def _stop_cycle(self) -> None:
         self._cycle_stop.set()
-        if self._cycle_thread is not None:
-            self._cycle_thread.join(timeout=2.0)
-            self._cycle_thread = None
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self._threads = []
 
     # -- the bus cycle -----------------------------------------------------------------------
     def _cycle_loop(self) -> None:
@@ -225,7 +231,7 @@ class DriverNode(LifecycleNode):
         # Stamped when the cycle starts reading (the acquisition time): a thread preempted
         # between the read and the publish must not make what it read look newer than it is.
         stamp = self.get_clock().now().to_msg()
-        result = io.cycle(now)
+        result = io.read_servos(now)
         self._last_cycle = result
         self._cycle_times.append(now)
         if len(self._cycle_times) > 400:
@@ -247,11 +253,45 @@ class DriverNode(LifecycleNode):
         if palm is not None:
             self._palm_pub.publish(converters.palm_state(palm.l1, palm.l2, palm.l3, stamp))
             self._metrics_pub.publish(converters.metrics_array(palm.metrics))
-        if result.samples and not result.sensor_stale:
-            forces = result.samples[-1].forces_n
-            self._last_forces = forces
-            for pub, frame, force in zip(self._force_pubs, self._frames, forces, strict=True):
-                pub.publish(converters.fingertip_force(force, frame, stamp))
+
+    def _sensor_loop(self) -> None:
+        """Publish each new fingertip sample as its frame arrives (at most ``force_rate``).
+
+        The board streams at 500 Hz; waiting for the 200 Hz bus cycle would add up to a cycle
+        and a servo read (~6 ms) to every contact.  Stale data is never published.
+        """
+        min_interval = 1.0 / self.p["force_rate"]
+        last_publish = -float("inf")
+        pending: tuple[tuple[float, ...], Any] | None = None  # newest forces, their stamp
+        while not self._cycle_stop.is_set():
+            io = self.io
+            if io is None:
+                self._cycle_stop.wait(0.01)
+                continue
+            try:
+                wait = 0.005
+                if pending is not None:
+                    wait = min(max(last_publish + min_interval - time.monotonic(), 0.0), wait)
+                io.wait_sensor(wait)
+                now = time.monotonic()
+                stamp = self.get_clock().now().to_msg()  # the samples' arrival
+                result = io.poll_sensor(now)
+                if result.stale:
+                    pending = None
+                    continue
+                if result.samples:
+                    pending = (result.samples[-1].forces_n, stamp)
+                if pending is None or now - last_publish < min_interval:
+                    continue
+                last_publish = now
+                forces, stamp = pending
+                pending = None
+                for pub, frame, force in zip(self._force_pubs, self._frames, forces, strict=True):
+                    pub.publish(converters.fingertip_force(force, frame, stamp))
+            except Exception as exc:  # noqa: BLE001 - the stream must survive anything
+                self.get_logger().error(f"sensor stream failed: {exc!r}",
+                                        throttle_duration_sec=1.0)
+                self._cycle_stop.wait(0.01)
 
     # -- commands ----------------------------------------------------------------------------
     def _on_targets(self, msg: JointState) -> None:
@@ -379,7 +419,7 @@ def main(args: list[str] | None = None) -> None:
     run_node(
         DriverNode,
         args,
-        make_executor=lambda: MultiThreadedExecutor(num_threads=2),
+        make_executor=SingleThreadedExecutor,
         close=lambda node: node.on_shutdown(None),  # type: ignore[attr-defined,arg-type]
     )
 

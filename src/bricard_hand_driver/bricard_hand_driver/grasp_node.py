@@ -65,6 +65,8 @@ FIELD_OF = {ros: field for field, ros in ALIASES.items()}
 JOINTS_SLACK_S = 0.25
 NODE_PARAMS = [
     Param("step_rate", 100.0, "grasp machine step rate without new samples [Hz]", 10.0, 1000.0),
+    Param("sample_step_rate", 200.0, "highest step rate on new fingertip samples [Hz]; a force "
+          "crossing the contact threshold is stepped at once", 10.0, 2000.0),
     Param("stall_torque", 1.9, "servo torque at full load, for effort -> load [N m]", 0.1, 100.0),
 ]
 
@@ -97,6 +99,8 @@ class GraspNode(Node):
         own = declare_all(self, NODE_PARAMS)
         values = declare_all(self, _grasp_params())
         self._stall_torque = float(own["stall_torque"])
+        self._sample_interval = 1.0 / float(own["sample_step_rate"])
+        self._last_step = -math.inf
         self.params = self._to_grasp_params(values)  # the defaults/YAML must be valid
         self._lock = threading.Lock()
         self.controller = GraspController(self.params, time.monotonic())
@@ -172,11 +176,12 @@ class GraspNode(Node):
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_force(self, i: int, msg: WrenchStamped) -> None:
-        # The driver publishes the three fingertips of one bus cycle back to back: step once
-        # the set is complete (the machine's gains are per second, so stepping three times a
-        # cycle bought nothing but load on this node and three goal writes per cycle on the
-        # bus).  A finger whose message is late or lost is picked up by the next step.  A force
-        # crossing the contact threshold is stepped at once: that step stops the closing ramp.
+        # The driver publishes the three fingertips of one board sample back to back (up to
+        # 500 Hz): step once the set is complete, at most at sample_step_rate (the machine's
+        # gains are per second, so stepping on every message bought nothing but load on this
+        # node and goal writes on the bus).  A finger whose message is late or lost is picked
+        # up by the next step.  A force crossing the contact threshold is stepped at once:
+        # that step stops the closing ramp.
         force = float(msg.wrench.force.z)
         with self._lock:
             threshold = self.controller.machine.params.contact_threshold_n
@@ -188,8 +193,10 @@ class GraspNode(Node):
             stamp = self._cycle(msg.header)
             self._stamp_force[i] = max(self._stamp_force[i], stamp)
             self._force_new[i] = True
-            complete = all(self._force_new)
-        if (complete or touch) and self.controller.state in ACTIVE_STATES:
+            due = all(self._force_new) and (
+                self._arrival - self._last_step >= self._sample_interval
+            )
+        if (due or touch) and self.controller.state in ACTIVE_STATES:
             self._step()  # idle, empty, lost, fault: the timer's steps are enough
 
     def _on_joints(self, msg: JointState) -> None:
@@ -230,6 +237,7 @@ class GraspNode(Node):
     def _step(self) -> None:
         with self._lock:
             now = time.monotonic()
+            self._last_step = now
             ref = self._cycle_previous if self._cycle_previous > -math.inf else self._cycle_newest
             joints_flowing = _age(ref, self._stamp_joints) <= JOINTS_SLACK_S
             fingers = tuple(

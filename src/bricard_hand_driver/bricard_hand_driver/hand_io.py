@@ -14,12 +14,17 @@ driver promises:
   re-reads positions (and makes them the goals) before writing anything else; what was read
   before the loss is marked stale (``fresh=False``) so it is never published as new.
 
-The ROS node calls :meth:`cycle` from a timer and publishes the :class:`CycleResult`.
+The two links have separate locks, so that a goal write never waits for the sensor board
+and the fingertip stream never waits for the servo bus: the ROS node runs
+:meth:`read_servos` on its fixed-rate bus thread and :meth:`poll_sensor` on a thread that
+wakes as the board's bytes arrive (each fingertip sample is published as it comes, not at the
+next bus cycle).  :meth:`cycle` does both at once, for tests and simple callers.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -60,6 +65,19 @@ class JointReading:
 
 
 @dataclass(frozen=True, slots=True)
+class ServoCycle:
+    joints: tuple[JointReading, ...]  # only servos read at least once since (re)connect
+    servo_connected: bool
+    reconnected: bool  # the servo bus came back in this cycle
+
+
+@dataclass(frozen=True, slots=True)
+class SensorPoll:
+    samples: tuple[ForceSample, ...]  # new fingertip samples since the last poll
+    stale: bool
+
+
+@dataclass(frozen=True, slots=True)
 class CycleResult:
     joints: tuple[JointReading, ...]  # only servos read at least once since (re)connect
     samples: tuple[ForceSample, ...]  # new fingertip samples since the last cycle
@@ -80,7 +98,7 @@ class IOStats:
 
 
 class HandIO:
-    """Both links, one lock around state that callbacks and the cycle share."""
+    """Both links; one lock per link around the state that callbacks and threads share."""
 
     def __init__(
         self, settings: HandIOSettings, hand: HandConfig, calibration: CalibrationConfig
@@ -93,7 +111,8 @@ class HandIO:
         self.sensor: SensorLink | None = None
         self.torque_on = False
         self.active = False
-        self._lock = threading.RLock()
+        self._lock = threading.RLock()  # the servo bus and everything about the servos
+        self._sensor_lock = threading.Lock()  # the sensor link
         self._readings: dict[int, JointReading] = {}
         self._goals: dict[int, int] = {}
         self._servo_connected = False
@@ -220,7 +239,7 @@ class HandIO:
             self.activate()
 
     def cleanup(self) -> None:
-        with self._lock:
+        with self._lock, self._sensor_lock:
             self.active = False
             if self.bus is not None:
                 self.bus.close()
@@ -303,7 +322,19 @@ class HandIO:
 
     # -- the cycle -------------------------------------------------------------------------
     def cycle(self, now: float) -> CycleResult:
-        """Read every servo and the sensor board once; reconnect what has vanished."""
+        """Read the sensor board and every servo once; reconnect what has vanished."""
+        sensor = self.poll_sensor(now)
+        servos = self.read_servos(now)
+        return CycleResult(
+            joints=servos.joints,
+            samples=sensor.samples,
+            servo_connected=servos.servo_connected,
+            sensor_stale=sensor.stale,
+            reconnected=servos.reconnected,
+        )
+
+    def read_servos(self, now: float) -> ServoCycle:
+        """One sync read of every servo (the bus cycle); reconnects a vanished bus."""
         with self._lock:
             self.stats.cycles += 1
             reconnected = False
@@ -318,21 +349,31 @@ class HandIO:
                 else:
                     self._update_readings(states)
                     self._check_feedback()
-            samples: list[ForceSample] = []
-            stale = True
-            if self.sensor is not None:
-                try:
-                    samples = self.sensor.poll(now)
-                except HandError as exc:
-                    self.stats.last_error = f"sensor: {exc}"
-                stale = self.sensor.is_stale(now)
-            return CycleResult(
+            return ServoCycle(
                 joints=tuple(self._readings[i] for i in self.hand.ids if i in self._readings),
-                samples=tuple(samples),
                 servo_connected=self._servo_connected,
-                sensor_stale=stale,
                 reconnected=reconnected,
             )
+
+    def poll_sensor(self, now: float) -> SensorPoll:
+        """The fingertip samples that arrived since the last poll; never blocks."""
+        with self._sensor_lock:
+            if self.sensor is None:
+                return SensorPoll((), True)
+            samples: list[ForceSample] = []
+            try:
+                samples = self.sensor.poll(now)
+            except HandError as exc:
+                self.stats.last_error = f"sensor: {exc}"
+            return SensorPoll(tuple(samples), self.sensor.is_stale(now))
+
+    def wait_sensor(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for the board's next bytes (select, no lock held)."""
+        sensor = self.sensor
+        if sensor is None:
+            time.sleep(timeout_s)
+        else:
+            sensor.wait_readable(timeout_s)
 
     def _update_readings(self, states: Mapping[int, ServoState | Miss]) -> None:
         torque = self.settings.stall_torque_nm

@@ -25,6 +25,9 @@ from .bricard import LINKS
 from .config import palm_from_params, palm_params
 from .workspace import PalmCommandError, PalmWorkspace
 
+#: How long after the driver's subscription is first seen before a pending command goes out.
+MATCH_SETTLE_S = 0.2
+
 
 class KinematicsNode(Node):
     """Thin wiring: parameters -> :class:`PalmWorkspace`; topics -> its methods."""
@@ -65,12 +68,16 @@ class KinematicsNode(Node):
         self._measured_l1: float | None = None
         self._pending_timeout = float(own["pending_timeout"])
         self._pending: tuple[float, tuple[float, float, float]] | None = None  # (since, angles)
+        self._matched_at: float | None = None  # when servo/targets first had a subscriber
 
         self._targets_pub = self.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
         self._markers_pub = self.create_publisher(MarkerArray, names.PALM_MARKERS, qos.MARKERS)
         self.create_subscription(Float64, names.PALM_HEIGHT_CMD, self._on_height, qos.COMMAND)
         self.create_subscription(String, names.PALM_MODE_CMD, self._on_mode, qos.COMMAND)
-        self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, qos.STATE)
+        # palm/state arrives at the bus cycle rate (200 Hz) and is only needed for the markers:
+        # subscribed while someone listens to palm/markers (each callback costs this node CPU
+        # that the other nodes on a small computer need more).
+        self._palm_state_sub: Any = None
         if own["marker_rate"] > 0:
             self.create_timer(1.0 / own["marker_rate"], self._publish_markers)
         self.create_timer(0.02, self._flush_pending)
@@ -100,7 +107,7 @@ class KinematicsNode(Node):
         # Published to nobody, a command would be lost without a trace: right after start-up
         # the driver may not have discovered this publisher yet (seen: the first command of
         # a fresh stack lost).  Keep the newest one until the driver is there, briefly.
-        if self._targets_pub.get_subscription_count() == 0:
+        if not self._driver_listens():
             if self._pending is None:
                 self.get_logger().info(
                     f"no driver subscribed to {names.SERVO_TARGETS} yet: the newest palm "
@@ -112,6 +119,17 @@ class KinematicsNode(Node):
         stamp = self.get_clock().now().to_msg()
         self._targets_pub.publish(converters.joint_state(names.PALM_SERVOS, angles, stamp=stamp))
 
+    def _driver_listens(self) -> bool:
+        """A subscriber matched this publisher, long enough ago for it to have matched us too
+        (discovery is two-sided: a sample sent the moment one side matches can be dropped)."""
+        if self._targets_pub.get_subscription_count() == 0:
+            self._matched_at = None
+            return False
+        now = time.monotonic()
+        if self._matched_at is None:
+            self._matched_at = now
+        return now - self._matched_at >= MATCH_SETTLE_S
+
     def _flush_pending(self) -> None:
         if self._pending is None:
             return
@@ -122,7 +140,7 @@ class KinematicsNode(Node):
                 f"palm command dropped: no driver subscribed to {names.SERVO_TARGETS} within "
                 f"{self._pending_timeout:g} s"
             )
-        elif self._targets_pub.get_subscription_count() > 0:
+        elif self._driver_listens():
             self._publish_targets(angles)
 
     def _on_palm_state(self, msg: JointState) -> None:
@@ -131,6 +149,14 @@ class KinematicsNode(Node):
             self._measured_l1 = l1 if math.isfinite(l1) else None
 
     def _publish_markers(self) -> None:
+        listened = self._markers_pub.get_subscription_count() > 0
+        if listened and self._palm_state_sub is None:
+            self._palm_state_sub = self.create_subscription(
+                JointState, names.PALM_STATE, self._on_palm_state, qos.STATE
+            )
+        elif not listened and self._palm_state_sub is not None:
+            self.destroy_subscription(self._palm_state_sub)
+            self._palm_state_sub, self._measured_l1 = None, None
         if self._measured_l1 is None:
             return
         try:

@@ -1,0 +1,73 @@
+"""HandIO's two links are independent: neither waits for the other's lock.
+
+The driver reads the servos on its bus thread and the fingertip board on its sensor thread;
+a fingertip sample must not wait behind a servo read (that would add a bus transaction to
+every contact), and a goal must not wait behind the sensor board.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from bricard_hand_driver.hand_io import HandIO
+from bricard_hand_driver.sim.hardware_sim import HardwareSim
+
+from .test_hand_io_faults import rig  # noqa: F401 - the fixture
+
+
+def _while_held(lock: Any, call: Callable[[], Any]) -> Any:
+    """Run ``call`` in this thread while another thread holds ``lock``; fail if it blocks."""
+    held, release = threading.Event(), threading.Event()
+
+    def holder() -> None:
+        with lock:
+            held.set()
+            release.wait(10.0)
+
+    thread = threading.Thread(target=holder, daemon=True)
+    thread.start()
+    assert held.wait(5.0)
+    result: list[Any] = []
+    worker = threading.Thread(target=lambda: result.append(call()), daemon=True)
+    worker.start()
+    worker.join(5.0)
+    blocked = worker.is_alive()
+    release.set()
+    thread.join(5.0)
+    worker.join(5.0)
+    assert not blocked, "the call waited for the other link's lock"
+    return result[0]
+
+
+def test_fingertip_samples_do_not_wait_for_the_servo_bus(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    _, io = rig
+    deadline = time.monotonic() + 5.0
+    samples: tuple[Any, ...] = ()
+    while not samples and time.monotonic() < deadline:
+        io.wait_sensor(0.01)
+        samples = _while_held(io._lock, lambda: io.poll_sensor(time.monotonic())).samples
+    assert samples, "no fingertip sample while the servo bus was busy"
+    assert len(samples[-1].forces_n) == 3
+
+
+def test_a_goal_does_not_wait_for_the_sensor_board(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    _, io = rig
+    io.read_servos(time.monotonic())
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    goals = _while_held(io._sensor_lock, lambda: io.set_targets({"finger_1": present["finger_1"]}))
+    assert set(goals) == {4}
+
+
+def test_cycle_is_a_sensor_poll_and_a_servo_read(rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    _, io = rig
+    before = io.stats.cycles
+    time.sleep(0.02)  # a few board frames
+    result = io.cycle(time.monotonic())
+    assert io.stats.cycles == before + 1
+    assert result.servo_connected and all(j.fresh for j in result.joints)
+    assert result.samples and not result.sensor_stale
