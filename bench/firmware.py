@@ -23,19 +23,21 @@ import argparse
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import serial
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src" / "bricard_hand_driver"))
 
 from bricard_hand_driver.sensor import protocol as p  # noqa: E402
 from bricard_hand_driver.sensor.parser import ParsedSample, StreamParser  # noqa: E402
-from bricard_hand_driver.sim.firmware_board import FirmwareBoard, UartRecord  # noqa: E402
+from bricard_hand_driver.sim.firmware_board import (  # noqa: E402
+    FirmwareBoard,
+    PortDrain,
+    UartRecord,
+)
 
 SIM_DIR = REPO / "firmware" / "sim"
 HARNESS = SIM_DIR / "build" / "nano_sim"
@@ -50,27 +52,6 @@ def build() -> None:
                  f"libsimavr-dev libelf-dev arduino-mk arduino-core-avr):\n"
                  f"{result.stdout[-2000:]}{result.stderr[-2000:]}")
 
-
-class Drain:
-    """Reads the port on a thread so the fast harness never waits for us."""
-
-    def __init__(self, path: str) -> None:
-        self.port = serial.Serial(path, p.BAUD, timeout=0.02)
-        self.data = bytearray()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.data += self.port.read(65536)
-
-    def close(self) -> bytes:
-        time.sleep(0.05)
-        self._stop.set()
-        self._thread.join()
-        self.port.close()
-        return bytes(self.data)
 
 
 def frame_starts(data: bytes) -> list[tuple[int, int]]:
@@ -87,7 +68,7 @@ def fast_run(rate: int, seconds: float, workdir: Path) -> dict[str, float]:
     board = FirmwareBoard(ELF, harness=HARNESS, directory=workdir / "fast", fast=True,
                           paused=True, record=record, millivolts=(1200, 2500, 3800))
     with board:
-        drain = Drain(board.sensor_port)
+        drain = PortDrain(board.sensor_port)
         board.run_until(5000)  # boot: the UART is on, the timer runs
         drain.port.write(p.encode_set_rate(rate))
         t0_wall = time.monotonic()
@@ -138,7 +119,7 @@ def fast_run(rate: int, seconds: float, workdir: Path) -> dict[str, float]:
 def paced_run(seconds: float, workdir: Path) -> dict[str, float]:
     board = FirmwareBoard(ELF, harness=HARNESS, directory=workdir / "paced", speed=1.0)
     with board:
-        drain = Drain(board.sensor_port)
+        drain = PortDrain(board.sensor_port)
         time.sleep(0.2)
         s0, w0 = board.status()["sim_us"], time.monotonic()
         time.sleep(seconds)

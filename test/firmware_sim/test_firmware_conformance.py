@@ -10,18 +10,16 @@ on the byte order too; inside the conversion window they differ in order only (s
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
-import serial
 from conftest import BoardFactory, decode_all
 
 from bricard_hand_driver.sensor import protocol as p
-from bricard_hand_driver.sim.firmware_board import FirmwareBoard
+from bricard_hand_driver.sim.firmware_board import FirmwareBoard, PortDrain
 from bricard_hand_driver.sim.pty_link import BITS_PER_BYTE
 from bricard_hand_driver.sim.sensor_board_sim import SimulatedSensorBoard, boot_banner
 
@@ -85,32 +83,11 @@ def run_python(codes0: Sequence[int], events: Sequence[Event], end_us: int) -> b
     return bytes(link.data)
 
 
-class PortReader:
-    """Keeps the pty drained (the fast harness waits for its reader)."""
-
-    def __init__(self, path: str) -> None:
-        self.port = serial.Serial(path, p.BAUD, timeout=0.02)
-        self.data = bytearray()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.data += self.port.read(65536)
-
-    def close(self) -> bytes:
-        time.sleep(0.05)
-        self._stop.set()
-        self._thread.join()
-        self.port.close()
-        return bytes(self.data)
-
 
 def run_firmware(
     board: FirmwareBoard, codes0: Sequence[int], events: Sequence[Event], end_us: int
 ) -> bytes:
-    reader = PortReader(board.sensor_port)  # opened before the boot: nothing is missed
+    reader = PortDrain(board.sensor_port)  # opened before the boot: nothing is missed
     board.set_adc_codes(codes0)
     board.run_until(3000)  # boot (~0.7 ms), the timer, its first tick
     origin = board.timer_origin_us()  # the sketch's board time 0 in simulated time

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from conftest import CONFIG, BoardFactory, Build
 
+from bricard_hand_driver.errors import HandTimeoutError
 from bricard_hand_driver.sensor import protocol as p
 from bricard_hand_driver.sensor.link import ForceSample, LinkState, SensorLink
 from bricard_hand_driver.sim.firmware_board import (
@@ -27,14 +28,10 @@ def pump(
     link: SensorLink, until: Callable[[list[ForceSample]], bool], timeout_s: float = 3.0
 ) -> list[ForceSample]:
     """Poll until ``until(samples so far)``; fail at the deadline."""
-    got: list[ForceSample] = []
-    deadline = time.monotonic() + timeout_s
-    while not until(got):
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out; state {link.state}, {link.stats}, {link.parser.stats}")
-        link.wait_readable(0.02)
-        got += link.poll(time.monotonic())
-    return got
+    try:
+        return link.read_until(until, timeout_s)
+    except HandTimeoutError as exc:
+        pytest.fail(str(exc))
 
 
 def after(board_time_s: float, n: int) -> Callable[[list[ForceSample]], bool]:

@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 import yaml
 
+from bricard_hand_driver.errors import HandTimeoutError
 from bricard_hand_driver.sensor import protocol as p
 from bricard_hand_driver.sensor.calibration import CalibrationConfig
 from bricard_hand_driver.sensor.link import BackgroundReader, ForceSample, LinkState, SensorLink
@@ -45,19 +46,13 @@ def open_link(board: SimulatedSensorBoard, **kw: object) -> SensorLink:
 
 
 def pump(
-    link: SensorLink,
-    until: Callable[[list[ForceSample]], bool],
-    timeout_s: float = 2.0,
+    link: SensorLink, until: Callable[[list[ForceSample]], bool], timeout_s: float = 2.0
 ) -> list[ForceSample]:
-    """Poll (waiting on the fd) until ``until(samples so far)`` or fail at the deadline."""
-    got: list[ForceSample] = []
-    deadline = time.monotonic() + timeout_s
-    while not until(got):
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out; state {link.state}, {link.stats}, {link.parser.stats}")
-        link.wait_readable(0.02)
-        got += link.poll(time.monotonic())
-    return got
+    """Poll until ``until(samples so far)``; fail at the deadline."""
+    try:
+        return link.read_until(until, timeout_s)
+    except HandTimeoutError as exc:
+        pytest.fail(str(exc))
 
 
 def wait_for(condition: Callable[[], object], timeout_s: float = 2.0) -> None:

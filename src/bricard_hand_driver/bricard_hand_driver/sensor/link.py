@@ -318,6 +318,23 @@ class SensorLink:
                 return got
             self.wait_readable(min(deadline - now, 0.05))
 
+    def read_until(
+        self, done: Callable[[list[ForceSample]], bool], timeout_s: float
+    ) -> list[ForceSample]:
+        """Samples until ``done(samples so far)``; HandTimeoutError (with the link's state and
+        counters) at the deadline."""
+        got: list[ForceSample] = []
+        deadline = time.monotonic() + timeout_s
+        while not done(got):
+            if time.monotonic() > deadline:
+                raise HandTimeoutError(
+                    f"timed out after {timeout_s} s on {self.url}; state {self._state}, "
+                    f"{self.stats}, {self.parser.stats}"
+                )
+            self.wait_readable(0.02)
+            got += self.poll(time.monotonic())
+        return got
+
     def samples(self, timeout_s: float = 1.0) -> Iterator[ForceSample]:
         """Yield samples for ever (until closed); HandTimeoutError after ``timeout_s`` silent."""
         while self._state is not LinkState.CLOSED:

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import serial
 
 from ..sensor import protocol as p
 from ..sensor.fsr_model import DEFAULT_FINGERTIPS, Divider, FsrModel, FsrParams, quantise
@@ -94,6 +95,29 @@ def millivolts_for_code(code: int, vref_mv: int = p.VREF_MV) -> int:
     if not 0 <= code <= p.ADC_MAX:
         raise ValueError(f"ADC code {code} outside 0..{p.ADC_MAX}")
     return -(-code * vref_mv // SIMAVR_FULL_SCALE)  # ceil
+
+
+class PortDrain:
+    """Reads a port on a thread, so the fast (faster than real time) harness never waits."""
+
+    def __init__(self, path: str, baudrate: int = p.BAUD) -> None:
+        self.port = serial.Serial(path, baudrate, timeout=0.02)
+        self.data = bytearray()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.data += self.port.read(65536)
+
+    def close(self) -> bytes:
+        """Stop (after a last 50 ms of reading) and return everything read."""
+        time.sleep(0.05)
+        self._stop.set()
+        self._thread.join()
+        self.port.close()
+        return bytes(self.data)
 
 
 @dataclass(frozen=True)
