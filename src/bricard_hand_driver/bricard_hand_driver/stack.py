@@ -22,6 +22,12 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 ROOT = Path(os.environ.get("BRICARD_WS", Path.cwd())).resolve()
+# Fast DDS's shared-memory transport leaves its segments in /dev/shm when a process is killed,
+# and a later participant that reuses the port can then fail to discover (or hear) another
+# (eProsima/Fast-DDS#5053, ros2/rmw_fastrtps#699; seen here: a grasp node that never matched
+# the driver, lost palm commands, after the fault suite had SIGKILLed nodes).  The stacks
+# started from here kill and restart nodes on purpose: they talk over UDP on the loopback.
+os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
 INSTALL = ROOT / "install"
 NAMESPACE = "/bricard_hand"
 T = TypeVar("T")
