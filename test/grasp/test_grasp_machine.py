@@ -37,12 +37,13 @@ def inputs(
     responding: Sequence[bool] = (True, True, True),
     errors: Sequence[int] = (0, 0, 0),
     age: float = 0.01,
+    palm: float | None = None,
 ) -> GraspInputs:
     fingers = tuple(
         FingerInput(forces[i], fresh, angles[i], loads[i], responding[i], errors[i])
         for i in range(3)
     )
-    return GraspInputs(fingers, age)  # type: ignore[arg-type]
+    return GraspInputs(fingers, age, palm_height_m=palm)  # type: ignore[arg-type]
 
 
 @dataclass
@@ -595,6 +596,41 @@ def test_error_mask_ignores_masked_bits() -> None:
     run = Run(GraspController(P.with_changes(error_mask=0x20)))
     t, angles = to_holding(run)
     run.play([Row(t + DT, inputs((2, 2, 2), angles, errors=(0x01, 0, 0)), GraspState.HOLDING)])
+
+
+def test_preshaping_waits_for_a_moving_palm_to_stop() -> None:
+    """The palm takes as long as it takes: closing starts once palm/state is still."""
+    run = Run()
+    t, height = 0.0, 0.074
+    run.play([Row(t, inputs(palm=height), GraspState.PRESHAPING, "grasp")])
+    while t < P.palm_settle_s + 0.5:  # moving at 40 mm/s, well past palm_settle_s
+        t += DT
+        height -= 0.04 * DT
+        run.play([Row(t, inputs(palm=height), GraspState.PRESHAPING)])
+    stopped = t
+    while t + DT < stopped + P.palm_still_s - DT / 2:  # still, not for palm_still_s yet
+        t += DT
+        run.play([Row(t, inputs(palm=height + 1e-4), GraspState.PRESHAPING)])
+    run.play([Row(stopped + P.palm_still_s + DT, inputs(palm=height), GraspState.CLOSING)])
+
+
+def test_preshaping_without_a_palm_height_waits_palm_settle_s_only() -> None:
+    run = Run()
+    run.play([Row(0.0, inputs(), GraspState.PRESHAPING, "grasp"),
+              Row(P.palm_settle_s - DT, inputs(), GraspState.PRESHAPING),
+              Row(P.palm_settle_s + DT, inputs(), GraspState.CLOSING)])
+
+
+def test_a_palm_still_moving_at_the_preshape_timeout_is_a_fault() -> None:
+    run = Run()
+    t, height = 0.0, 0.074
+    run.play([Row(t, inputs(palm=height), GraspState.PRESHAPING, "grasp")])
+    while t <= P.preshape_timeout_s:
+        t += DT
+        height -= 0.01 * DT
+        run.play([Row(t, inputs(palm=height))])
+    assert run.commands[-1].state == "fault"
+    assert "the palm still moving" in (run.commands[-1].reason or "")
 
 
 # -- timeouts ----------------------------------------------------------------------------------

@@ -139,6 +139,8 @@ class GraspNode(Node):
                 WrenchStamped, topic, lambda m, i=i: self._on_force(i, m), latest
             )
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, latest)
+        self._palm_height: float | None = None  # palm/state L3 [m]: preshaping waits for it
+        self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, latest)
         self.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS
         )
@@ -217,6 +219,12 @@ class GraspNode(Node):
                     self._angle_new[i] = True
                     self._missing[i] = False
 
+    def _on_palm_state(self, msg: JointState) -> None:
+        if len(msg.position) == len(names.PALM_STATE_NAMES):
+            height = float(msg.position[names.PALM_STATE_NAMES.index("palm_l3")])
+            with self._lock:
+                self._palm_height = height if math.isfinite(height) else None
+
     def _cycle(self, header: Any) -> float:
         """The message's bus-cycle stamp; keeps the newest two cycles seen (under the lock)."""
         stamp = _stamp(header)
@@ -260,6 +268,7 @@ class GraspNode(Node):
                 # delivered late (seen: 80 ms behind another) is not a stalled board
                 sensor_age_s=_age(ref, max(self._stamp_force)),
                 link_age_s=now - self._arrival,
+                palm_height_m=self._palm_height,
             )
             commands = self.controller.step(inputs, now)
         goals = [(n, g) for n, g in zip(names.FINGER_SERVOS, commands.finger_goals, strict=True)

@@ -158,6 +158,9 @@ class GraspInputs:
     fingers: tuple[FingerInput, FingerInput, FingerInput]
     sensor_age_s: float
     link_age_s: float = 0.0
+    #: The measured palm height (palm/state L3) [m]; None when unknown (preshaping then
+    #: waits ``palm_settle_s`` only).
+    palm_height_m: float | None = None
 
     def __post_init__(self) -> None:
         if len(self.fingers) != 3:
@@ -233,6 +236,8 @@ class GraspMachine:
     fault_active: bool = False  # the fault condition was still present at the last step
     fault_detail: str = ""  # what that condition was
     fault_in_servos: bool = False  # it involves a servo or the driver (not only the sensor)
+    palm_ref_m: float | None = None  # the palm height last seen to move
+    palm_still_since: float | None = None  # when it last moved (None: palm height unknown)
 
 
 # -- helpers -----------------------------------------------------------------------------------
@@ -405,6 +410,28 @@ def _observe(m: GraspMachine, inputs: GraspInputs, now: float) -> GraspMachine:
     return _set_fingers(m, tracks)
 
 
+def _observe_palm(m: GraspMachine, inputs: GraspInputs, now: float) -> GraspMachine:
+    """Track when the measured palm height last moved by more than the tolerance."""
+    h = inputs.palm_height_m
+    if not _finite(h):
+        return m
+    assert h is not None
+    if m.palm_ref_m is None or abs(h - m.palm_ref_m) > m.params.palm_still_tolerance_m:
+        return replace(m, palm_ref_m=h, palm_still_since=now)
+    return m
+
+
+def _palm_settled(m: GraspMachine, now: float) -> bool:
+    """The palm has had ``palm_settle_s`` and, where its height is known, has stopped moving
+    for ``palm_still_s`` (a large palm move outlasts any fixed settle time on a busy host)."""
+    p = m.params
+    if now - m.since < p.palm_settle_s:
+        return False
+    if p.palm_still_s <= 0.0 or m.palm_still_since is None:
+        return True
+    return now - m.palm_still_since >= p.palm_still_s
+
+
 def _fault_reason(m: GraspMachine, inputs: GraspInputs, now: float, sensor: bool) -> str | None:
     p = m.params
     # While preshaping, a stream not seen at all yet (a node just started, its subscriptions
@@ -523,12 +550,14 @@ def _preshaping(m: GraspMachine, now: float) -> Phase:
         if f.present_a is None or f.present_a > p.open_tolerance_rad
     ]
     elapsed = now - m.since
-    if not not_open and elapsed >= p.palm_settle_s:
+    settled = _palm_settled(m, now)
+    if not not_open and settled:
         return (*_go(m, GraspState.CLOSING, now, "fingers open, palm settled"), True)
     if elapsed > p.preshape_timeout_s:
-        names = ", ".join(f"finger_{i + 1}" for i in not_open) or "palm"
+        late = [f"finger_{i + 1} not open" for i in not_open]
+        late += [] if settled else ["the palm still moving"]
         return (
-            *_go(m, GraspState.FAULT, now, f"preshape timeout: {names} not open after "
+            *_go(m, GraspState.FAULT, now, f"preshape timeout: {', '.join(late)} after "
                  f"{p.preshape_timeout_s:g} s"),
             True,
         )
@@ -936,7 +965,7 @@ def _releasing(m: GraspMachine, now: float) -> Phase:
 def step(m: GraspMachine, inputs: GraspInputs, now: float) -> tuple[GraspMachine, GraspCommands]:
     """Advance the machine to ``now`` with this step's ``inputs``."""
     dt = 0.0 if m.last_now is None else min(max(now - m.last_now, 0.0), _MAX_DT_S)
-    m = replace(_observe(m, inputs, now), last_now=now)
+    m = replace(_observe_palm(_observe(m, inputs, now), inputs, now), last_now=now)
     goals: Goals = [None, None, None]
     palm: str | None = None
     announce = m.pending_entry

@@ -105,6 +105,10 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         ParamSpec("auto_half_max_size_m", 0.0, 0.5, "m",
                   "auto palm: objects up to this size use the half palm, larger ones open"),
         ParamSpec("palm_settle_s", 0.0, 10.0, "s", "time the palm needs to reach its mode"),
+        ParamSpec("palm_still_s", 0.0, 5.0, "s", "after palm_settle_s, preshaping also waits "
+                  "until palm/state has not moved for this long (0: time only)"),
+        ParamSpec("palm_still_tolerance_m", 1e-5, 0.01, "m",
+                  "a palm height change larger than this counts as moving"),
         ParamSpec("preshape_timeout_s", 0.1, 60.0, "s", "preshaping longer than this: fault"),
         ParamSpec("closing_timeout_s", 0.1, 120.0, "s", "closing longer than this: fault"),
         ParamSpec("squeeze_timeout_s", 0.1, 60.0, "s",
@@ -176,6 +180,8 @@ class GraspParams:
     auto_closed_max_size_m: float = 0.07
     auto_half_max_size_m: float = 0.14
     palm_settle_s: float = 0.5
+    palm_still_s: float = 0.2
+    palm_still_tolerance_m: float = 0.0005
     preshape_timeout_s: float = 3.0
     closing_timeout_s: float = 15.0
     squeeze_timeout_s: float = 3.0
@@ -242,9 +248,9 @@ class GraspParams:
             f"auto_closed_max_size_m={self.auto_closed_max_size_m!r}",
         )
         need(
-            self.palm_settle_s < self.preshape_timeout_s,
+            self.palm_settle_s + self.palm_still_s < self.preshape_timeout_s,
             f"preshape_timeout_s={self.preshape_timeout_s!r} must exceed "
-            f"palm_settle_s={self.palm_settle_s!r}",
+            f"palm_settle_s + palm_still_s = {self.palm_settle_s + self.palm_still_s!r}",
         )
         need(
             self.sensor_pause_s <= self.sensor_timeout_s,
