@@ -26,7 +26,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("BRICARD_WS", str(ROOT))
-os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
 sys.path.insert(0, str(ROOT / "test"))
@@ -42,6 +41,8 @@ from faults.scenarios import (  # noqa: E402
 )
 from faults.stackctl import FaultStack, sigterm_as_interrupt  # noqa: E402
 
+from bricard_hand_driver.stack import isolate_ros_domain  # noqa: E402
+
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -52,6 +53,7 @@ def main() -> int:
     parser.add_argument("--docs", action="store_true",
                         help="print the scenario table for docs/faults.md and exit")
     args = parser.parse_args()
+    isolate_ros_domain()  # before any node starts
     if args.docs:
         print(docs_table())
         return 0

@@ -41,7 +41,6 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("BRICARD_WS", str(ROOT))
-os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -56,6 +55,7 @@ from bricard_hand_driver.sim.core import send_control  # noqa: E402
 from bricard_hand_driver.sim.objects import get_object  # noqa: E402
 from bricard_hand_driver.stack import (  # noqa: E402
     Process,
+    isolate_ros_domain,
     ros_client_node,
     start_node,
     start_sim,
@@ -398,6 +398,7 @@ def main() -> int:
     parser.add_argument("--force-rate", type=float, default=None,
                         help="the driver's force_rate [Hz] (default: its own, 500)")
     args = parser.parse_args()
+    isolate_ros_domain()  # before any node starts
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
     for name in objects:
         get_object(name)  # fail early on a typo

@@ -21,14 +21,19 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("BRICARD_WS", str(ROOT))
-os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from bricard_hand_driver.sim.core import send_control  # noqa: E402
-from bricard_hand_driver.stack import ros_client_node, start_node, start_sim, wait_for  # noqa: E402
+from bricard_hand_driver.stack import (  # noqa: E402
+    isolate_ros_domain,
+    ros_client_node,
+    start_node,
+    start_sim,
+    wait_for,
+)
 from bricard_hand_msgs_py import names, qos  # noqa: E402
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -49,6 +54,7 @@ def main() -> int:
     parser.add_argument("--commands", type=int, default=300)
     parser.add_argument("--period", type=float, default=0.02, help="seconds between commands")
     args = parser.parse_args()
+    isolate_ros_domain()  # before any node starts
     heights = (0.05, 0.06)
     with tempfile.TemporaryDirectory(prefix="bench-latency-") as tmp_name:
         tmp = Path(tmp_name)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import os
-import random
 
 import pytest
 
-# One DDS domain per run, local traffic only, so parallel runs on a shared machine do not meet.
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(1, 100)))
+from bricard_hand_driver.stack import isolate_ros_domain
+
+# One DDS domain per run, held by no other run, local traffic only, so parallel runs on a
+# shared machine do not meet.
+isolate_ros_domain()
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
 # No Fast DDS shared memory: segments left by killed nodes break later discovery (stack.py).

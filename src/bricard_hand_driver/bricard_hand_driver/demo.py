@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     from .recording import TopicRecorder, plot_recording
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
+    stack.isolate_ros_domain()  # a domain of its own: no other stack on this machine answers
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     recording_path: Path = args.record or out / "recording.csv"

@@ -10,11 +10,13 @@ current directory (or ``BRICARD_WS``).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import select
 import signal
 import subprocess
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -28,6 +30,32 @@ ROOT = Path(os.environ.get("BRICARD_WS", Path.cwd())).resolve()
 # the driver, lost palm commands, after the fault suite had SIGKILLed nodes).  The stacks
 # started from here kill and restart nodes on purpose: they talk over UDP on the loopback.
 os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+_DOMAIN_LOCKS: list[Any] = []  # held open (locked) for the life of this process
+
+
+def isolate_ros_domain(first: int = 1, last: int = 101) -> int:
+    """Give this process (and what it starts) a ROS domain no other stack started from here
+    holds, unless ``ROS_DOMAIN_ID`` is set already; returns the domain.
+
+    Tests, benches and the demo run whole stacks in the same namespace; two of them in one
+    domain on a shared machine would talk to each other's nodes.  A lock file per domain
+    (released when the process exits, however it exits) keeps them apart.
+    """
+    if os.environ.get("ROS_DOMAIN_ID"):
+        return int(os.environ["ROS_DOMAIN_ID"])
+    count = last - first + 1
+    for k in range(count):
+        domain = first + (os.getpid() + k) % count
+        lock = open(Path(tempfile.gettempdir()) / f"bricard-ros-domain-{domain}.lock", "w")  # noqa: SIM115 - held until exit
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        _DOMAIN_LOCKS.append(lock)
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        return domain
+    raise RuntimeError(f"every ROS domain {first}..{last} is held by another Bricard stack")
 INSTALL = ROOT / "install"
 NAMESPACE = "/bricard_hand"
 T = TypeVar("T")
