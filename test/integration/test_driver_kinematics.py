@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
@@ -21,6 +23,7 @@ from visualization_msgs.msg import MarkerArray
 
 from bricard_hand_driver.feetech.units import rad_to_ticks
 from bricard_hand_driver.sim.core import send_control
+from bricard_hand_driver.stack import NAMESPACE
 from bricard_hand_kinematics.config import palm_from_params, palm_params
 from bricard_hand_msgs_py import names, qos
 
@@ -207,3 +210,26 @@ def test_07_palm_markers_draw_the_measured_palm_while_someone_listens(hand: Hand
         assert abs(top - hand.palm_state[-1].position[2]) < 1e-3, "markers not at the palm height"
     finally:
         hand.node.destroy_subscription(sub)
+
+
+@pytest.mark.parametrize(("node_name", "name", "value"), [
+    (names.DRIVER_NODE, "cycle_rate", 100.0),
+    (names.DRIVER_NODE, "servo_port", "/dev/null"),
+    (names.KINEMATICS_NODE, "presets.open", 0.04),
+])
+def test_08_start_only_parameters_refuse_a_run_time_change(
+    hand: Hand, node_name: str, name: str, value: Any
+) -> None:
+    """A parameter read only at start says so, rather than 'set' and nothing changes."""
+    client = hand.node.create_client(SetParameters, f"{NAMESPACE}/{node_name}/set_parameters")
+    try:
+        param = Parameter(name=name, value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE if isinstance(value, float)
+            else ParameterType.PARAMETER_STRING,
+            double_value=value if isinstance(value, float) else 0.0,
+            string_value=value if isinstance(value, str) else ""))
+        reply = _call(client, SetParameters.Request(parameters=[param]))
+        assert not reply.results[0].successful
+        assert "read-only" in reply.results[0].reason
+    finally:
+        hand.node.destroy_client(client)

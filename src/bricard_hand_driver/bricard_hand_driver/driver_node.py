@@ -76,9 +76,10 @@ class DriverNode(LifecycleNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.DRIVER_NODE, **kwargs)
-        self.p = declare_all(self, DRIVER_PARAMS)
-        palm_values = declare_all(self, palm_params())
-        sensor_values = declare_all(self, sensor_params())
+        # Every driver parameter is read at start (ports, rates, limits, calibration).
+        self.p = declare_all(self, DRIVER_PARAMS, read_only=True)
+        palm_values = declare_all(self, palm_params(), read_only=True)
+        sensor_values = declare_all(self, sensor_params(), read_only=True)
         self.hand = HandConfig.from_lists(
             self.p["servos.names"], self.p["servos.ids"],
             self.p["servos.min_angle"], self.p["servos.max_angle"],

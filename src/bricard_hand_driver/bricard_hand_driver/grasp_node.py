@@ -96,7 +96,7 @@ class GraspNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(names.GRASP_NODE, **kwargs)
-        own = declare_all(self, NODE_PARAMS)
+        own = declare_all(self, NODE_PARAMS, read_only=True)  # read at start
         values = declare_all(self, _grasp_params())
         self._stall_torque = float(own["stall_torque"])
         self._sample_interval = 1.0 / float(own["sample_step_rate"])

@@ -59,8 +59,9 @@ class KinematicsNode(Node):
                     10.0,
                 ),
             ],
+            read_only=True,  # read at start: presets, margins, rates
         )
-        palm_values = declare_all(self, palm_params())
+        palm_values = declare_all(self, palm_params(), read_only=True)
         palm, transmission = palm_from_params(palm_values)
         presets = {mode: float(own[f"presets.{mode}"]) for mode in names.PALM_MODES}
         self.workspace = PalmWorkspace(palm, transmission, presets, own["workspace_margin"])

@@ -26,8 +26,10 @@ class Param:
     high: float | None = None
     read_only: bool = False
 
-    def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
+    def descriptor(self, read_only: bool = False) -> ParameterDescriptor:
+        d = ParameterDescriptor(
+            description=self.description, read_only=self.read_only or read_only
+        )
         if self.low is not None and self.high is not None:
             if isinstance(self.default, bool):
                 pass
@@ -40,11 +42,15 @@ class Param:
         return d
 
 
-def declare_all(node: Node, params: Iterable[Param]) -> dict[str, Any]:
-    """Declare every parameter and return their current values by name."""
+def declare_all(node: Node, params: Iterable[Param], read_only: bool = False) -> dict[str, Any]:
+    """Declare every parameter and return their current values by name.
+
+    ``read_only``: the node reads these once, at start; ``ros2 param set`` is then refused
+    ("parameter is read-only") instead of reporting a success that changes nothing.
+    """
     values: dict[str, Any] = {}
     for p in params:
-        node.declare_parameter(p.name, p.default, p.descriptor())
+        node.declare_parameter(p.name, p.default, p.descriptor(read_only))
         values[p.name] = node.get_parameter(p.name).value
     return values
 
