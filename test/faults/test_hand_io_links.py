@@ -12,9 +12,11 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from bricard_hand_driver.hand_io import HandIO
+from bricard_hand_driver.hand_io import HandIO, HandIOSettings
+from bricard_hand_driver.sensor_params import default_calibration
 from bricard_hand_driver.sim.hardware_sim import HardwareSim
 
+from .stackctl import INITIAL, configured_hand
 from .test_hand_io_faults import rig  # noqa: F401 - the fixture
 
 
@@ -71,3 +73,31 @@ def test_cycle_is_a_sensor_poll_and_a_servo_read(rig: tuple[HardwareSim, HandIO]
     assert io.stats.cycles == before + 1
     assert result.servo_connected and all(j.fresh for j in result.joints)
     assert result.samples and not result.sensor_stale
+
+
+def test_servos_work_without_the_sensor_board_and_forces_come_when_it_does() -> None:
+    hand = configured_hand()
+    limits = {s.servo_id: (s.min_ticks, s.max_ticks) for s in hand.servos}
+    with HardwareSim(servo_initial_positions=dict(INITIAL), servo_angle_limits=limits,
+                     physics=False, control_socket=False) as sim:
+        assert sim.sensor_port is not None
+        sim.command("unplug", port="sensor")
+        io = HandIO(HandIOSettings(sim.servo_port, sim.sensor_port, adapter_margin_s=0.01,
+                                   reconnect_interval_s=0.05), hand, default_calibration())
+        try:
+            io.configure(time.monotonic())  # no board: not an error for the servos
+            assert "sensor" in io.sensor_problem or sim.sensor_port in io.sensor_problem
+            io.activate()
+            present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+            assert io.set_targets({"finger_1": present["finger_1"]})
+            assert io.poll_sensor(time.monotonic()).stale
+            sim.command("replug", port="sensor")
+            deadline = time.monotonic() + 5.0
+            samples: tuple[Any, ...] = ()
+            while not samples:
+                assert time.monotonic() < deadline, f"no samples: {io.sensor.stats}"
+                io.wait_sensor(0.02)
+                result = io.poll_sensor(time.monotonic())
+                samples = () if result.stale else result.samples
+        finally:
+            io.cleanup()

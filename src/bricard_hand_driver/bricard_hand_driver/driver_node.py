@@ -1,6 +1,7 @@
 """``driver`` node: the only owner of the servo bus and the sensor port (a lifecycle node).
 
-configure opens and checks both ports; activate holds every servo where it is and only then
+configure opens and checks both ports (a missing fingertip board is reported and reconnected,
+it does not keep the servos from working); activate holds every servo where it is and only then
 enables torque; deactivate relaxes; cleanup closes the ports.  With ``auto_start`` (default)
 the node runs configure and activate itself, retrying until the hardware is there, so a
 plain ``ros2 run`` gives a working hand.
@@ -152,6 +153,11 @@ class DriverNode(LifecycleNode):
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self.io = io
+        if io.sensor_problem:
+            self.get_logger().warning(
+                f"sensor board not available ({io.sensor_problem}): the servos work, fingertip "
+                "forces are published once the board answers (reconnecting)"
+            )
         self.get_logger().info(
             f"configured: servos {dict(zip(self.hand.names, self.hand.ids, strict=True))} on "
             f"{settings.servo_port}, sensor board on {settings.sensor_port}"

@@ -28,7 +28,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
-from .errors import ConfigurationError, HandError, TransportError
+from .errors import ConfigurationError, HandError, HandTimeoutError, TransportError
 from .feetech.bus import FeetechBus, Miss, ServoState
 from .feetech.units import rad_to_ticks
 from .hand_config import GoalRejectedError, HandConfig
@@ -109,6 +109,7 @@ class HandIO:
         self.stats = IOStats()
         self.bus: FeetechBus | None = None
         self.sensor: SensorLink | None = None
+        self.sensor_problem = ""  # why the board was not there at configure ("" if it was)
         self.torque_on = False
         self.active = False
         self._lock = threading.RLock()  # the servo bus and everything about the servos
@@ -125,7 +126,12 @@ class HandIO:
 
     # -- lifecycle -------------------------------------------------------------------------
     def configure(self, now: float) -> None:
-        """Open and check both links; raises HandError with what was wrong."""
+        """Open and check both links; raises HandError with what was wrong.
+
+        A sensor board that is absent or silent does not stop the servos: ``sensor_problem``
+        says why, and the link keeps reconnecting.  A board that answers with the wrong
+        protocol or divider (ProtocolError, ConfigurationError) refuses the configuration.
+        """
         s = self.settings
         bus = FeetechBus(
             s.servo_port, s.servo_baud, retries=s.retries, adapter_margin_s=s.adapter_margin_s
@@ -146,9 +152,15 @@ class HandIO:
             reopen_interval_s=s.reconnect_interval_s,
             identify_interval_s=0.1,
         )
+        self.sensor_problem = ""
         try:
             sensor.connect()
-        except HandError:
+        except (TransportError, HandTimeoutError) as exc:
+            # Absent or silent: the servos still work (a grasp needs the forces and faults on
+            # a stale stream), and the link keeps reconnecting from poll.
+            sensor.retry_later(now, str(exc))
+            self.sensor_problem = str(exc)
+        except HandError:  # a wrong protocol or divider: needs a human, refuse to start
             sensor.close()
             bus.close()
             raise

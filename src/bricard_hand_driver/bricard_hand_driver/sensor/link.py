@@ -224,6 +224,14 @@ class SensorLink:
         self._close_port()
         self._state = LinkState.CLOSED
 
+    def retry_later(self, now: float, reason: str) -> None:
+        """Give up a failed :meth:`connect` for now: :meth:`poll` reopens and handshakes again
+        every ``reopen_interval_s`` (an absent or silent board is not a reason to stop)."""
+        self._close_port()
+        self.stats.last_error = f"{self.url}: {reason}"
+        self._state = LinkState.DISCONNECTED
+        self._next_reopen = now + self.reopen_interval_s
+
     def __enter__(self) -> SensorLink:
         return self
 
