@@ -396,7 +396,7 @@ def main() -> int:
                         help="also subscribe to the forces and servo/targets and split the "
                         "contact->reaction latency into its stages (adds load)")
     parser.add_argument("--force-rate", type=float, default=None,
-                        help="the driver's force_rate [Hz] (default: its own, 500)")
+                        help="the driver's force_rate [Hz] (default: its own, 250)")
     args = parser.parse_args()
     isolate_ros_domain()  # before any node starts
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]

@@ -49,6 +49,9 @@ def test_demo_writes_a_recording_and_a_valid_png(
     for topic in ("/bricard_hand/joint_states", "/bricard_hand/finger_1/force",
                   "/bricard_hand/palm/state", "/bricard_hand/grasp/state"):
         assert topic in topics
+    assert (out / "logs" / "hardware_sim.log").is_file()  # its stderr: empty on a good run
+    for log in ("driver_node", "kinematics_node", "grasp_node"):
+        assert (out / "logs" / f"{log}.log").stat().st_size > 0, f"{log}.log not kept"
 
 
 def test_plot_recording_replots_the_demo_recording(

@@ -58,6 +58,18 @@ def _targets_seen_after_subscribing(node: Any, height: float, delay: float) -> l
         node.destroy_publisher(pub)
 
 
+# First: the other tests subscribe to servo/targets for a while, and the removal of a
+# subscription takes a moment to be seen.
+def test_a_grasp_before_the_driver_listens_is_refused_with_the_reason(lone_nodes: Any) -> None:
+    node, _ = lone_nodes
+    client = node.create_client(Trigger, names.GRASP)
+    assert client.wait_for_service(timeout_sec=30)
+    future = client.call_async(Trigger.Request())
+    reply = wait_for(lambda: future.result() if future.done() else None, 10, "the grasp reply")
+    assert not reply.success
+    assert "no driver" in reply.message and names.SERVO_TARGETS in reply.message
+
+
 def test_a_palm_command_before_the_driver_is_sent_when_it_appears(lone_nodes: Any) -> None:
     node, tmp = lone_nodes
     seen = _targets_seen_after_subscribing(node, 0.05, delay=0.0)
@@ -75,13 +87,3 @@ def test_a_palm_command_older_than_the_timeout_is_dropped_with_a_warning(
     assert seen == []
     wait_for(lambda: "palm command dropped" in (tmp / "kinematics_node.log").read_text(), 5,
              "the drop warning in the kinematics log")
-
-
-def test_a_grasp_before_the_driver_listens_is_refused_with_the_reason(lone_nodes: Any) -> None:
-    node, _ = lone_nodes
-    client = node.create_client(Trigger, names.GRASP)
-    assert client.wait_for_service(timeout_sec=30)
-    future = client.call_async(Trigger.Request())
-    reply = wait_for(lambda: future.result() if future.done() else None, 10, "the grasp reply")
-    assert not reply.success
-    assert "no driver" in reply.message and names.SERVO_TARGETS in reply.message

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -100,11 +101,27 @@ class Scenario:
         self.step_name = f"palm {mode}"
         start = time.monotonic()
         target = self.presets[mode]
+        before = self.height
+
+        def arrived() -> bool:
+            return self.height is not None and abs(self.height - target) < 5e-4
+
+        def moving() -> bool:
+            return arrived() or (self.height is not None and before is not None
+                                 and abs(self.height - before) > 1e-3)
+
         self.mode_pub.publish(self._string(data=mode))
-        ok = self.wait(lambda: self.height is not None and abs(self.height - target) < 5e-4,
-                       5.0, tick)
+        note = ""
+        # A topic gives no receipt: a command published while a node was still being
+        # discovered is lost.  If the palm has not started within 1.5 s, send it again (a
+        # preset is idempotent) and say so.
+        if not self.wait(moving, 1.5, tick):
+            self.mode_pub.publish(self._string(data=mode))
+            note = "; re-sent after 1.5 s without motion"
+        ok = self.wait(arrived, 5.0, tick)
         got = "none" if self.height is None else f"{1000 * self.height:.1f} mm"
-        return StepResult(f"palm {mode}", ok, f"height {got} (target {1000 * target:.1f} mm)",
+        return StepResult(f"palm {mode}", ok,
+                          f"height {got} (target {1000 * target:.1f} mm){note}",
                           time.monotonic() - start)
 
     def set_grasp_parameters(self, tick: Callable[[], None]) -> StepResult:
@@ -222,10 +239,15 @@ def run(args: argparse.Namespace) -> int:
                 ready = scenario.wait(
                     lambda: scenario.state == "idle"
                     and scenario.height is not None
-                    and scenario.mode_pub.get_subscription_count() > 0,  # kinematics listens
+                    and scenario.mode_pub.get_subscription_count() > 0  # kinematics listens
+                    # and the driver's servo/targets has its two publishers (kinematics, grasp)
+                    and node.count_subscribers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}") > 0
+                    and node.count_publishers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}") >= 2,
                     30,
                     tick,
                 )
+                if ready:
+                    scenario.wait(lambda: False, 0.5, tick)  # the far ends of that discovery
                 results.append(StepResult("start", ready, "driver active, grasp idle"
                                           if ready else "stack did not come up in 30 s", 0.0))
                 if ready:
@@ -254,6 +276,10 @@ def run(args: argparse.Namespace) -> int:
         if live:
             print()
         logs = {p.cmd[0].rsplit("/", 1)[-1]: p.log_text()[-2000:] for p in procs}
+        log_dir = out / "logs"  # the processes' own logs, kept for a look afterwards
+        log_dir.mkdir(exist_ok=True)
+        for log in tmp.glob("*.log"):
+            shutil.copyfile(log, log_dir / log.name)
     ok = bool(results) and all(r.ok for r in results)
     print("\n== Bricard hand demo: summary")
     for r in results:
@@ -261,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
     if recording_path.is_file() and recording_path.stat().st_size > 0:
         plot = plot_recording(recording_path, out / "demo.png",
                               title=f"Bricard hand demo: {args.object}, palm {args.palm_mode}")
-        print(f"  recording: {recording_path}\n  plot:      {plot}")
+        print(f"  recording: {recording_path}\n  plot:      {plot}\n  logs:      {out / 'logs'}")
     if not ok:
         failed = next(r for r in results if not r.ok)
         print(f"demo FAILED at '{failed.name}': {failed.detail}")

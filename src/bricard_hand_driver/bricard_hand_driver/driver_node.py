@@ -57,7 +57,7 @@ DRIVER_PARAMS = [
     Param("feedback_loss_cycles", 3, "missed reads before a servo counts as lost", 1, 100),
     Param("reconnect_interval", 0.2, "seconds between reconnect attempts", 0.01, 10.0),
     Param("sensor_stale_timeout", 0.1, "sensor data older than this is stale [s]", 0.01, 5.0),
-    Param("force_rate", 500.0, "highest finger_N/force rate [Hz]: each new board sample is "
+    Param("force_rate", 250.0, "highest finger_N/force rate [Hz]: each new board sample is "
           "published as it arrives, at most this often", 1.0, 2000.0),
     Param("frame_prefix", "", "prefix of the fingertip frame ids (e.g. 'left_')"),
     Param("servos.names", list(names.SERVO_NAMES), "servo names", read_only=True),

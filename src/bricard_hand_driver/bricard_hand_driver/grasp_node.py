@@ -179,11 +179,11 @@ class GraspNode(Node):
     # -- inputs --------------------------------------------------------------------------------
     def _on_force(self, i: int, msg: WrenchStamped) -> None:
         # The driver publishes the three fingertips of one board sample back to back (up to
-        # 500 Hz): step once the set is complete, at most at sample_step_rate (the machine's
-        # gains are per second, so stepping on every message bought nothing but load on this
-        # node and goal writes on the bus).  A finger whose message is late or lost is picked
-        # up by the next step.  A force crossing the contact threshold is stepped at once:
-        # that step stops the closing ramp.
+        # force_rate, 250 Hz): step once the set is complete, at most at sample_step_rate (the
+        # machine's gains are per second, so stepping on every message bought nothing but load
+        # on this node and goal writes on the bus).  A finger whose message is late or lost is
+        # picked up by the next step.  A force crossing the contact threshold is stepped at
+        # once: that step stops the closing ramp.
         force = float(msg.wrench.force.z)
         with self._lock:
             threshold = self.controller.machine.params.contact_threshold_n

@@ -1,24 +1,24 @@
 """How every Bricard node process starts and stops (the one piece of boilerplate they share).
 
-SIGINT and SIGTERM both end ``spin`` by raising KeyboardInterrupt in the main thread, so the
-node's ``close`` runs (the driver relaxes the servos) while the ROS context is still valid;
-rclpy's own handlers would invalidate the context first.
+SIGINT and SIGTERM both end the spin loop, so the node's ``close`` runs (the driver relaxes
+the servos) while the ROS context is still valid; rclpy's own handlers would invalidate the
+context first.  The handler only sets a flag and wakes the executor with a guard condition:
+raising KeyboardInterrupt from it (the first version) could land inside rclpy's conversion of
+an incoming message, where pybind11 turned it into a RuntimeError that skipped ``close``.
 """
 
 from __future__ import annotations
 
 import signal
+import threading
 from collections.abc import Callable
 from types import FrameType
+from typing import Any
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-
-
-def _interrupt(_signum: int, _frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
 
 
 def run_node(
@@ -28,15 +28,25 @@ def run_node(
     close: Callable[[Node], None] | None = None,
 ) -> None:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM, then ``close`` it and shut down."""
+    stop = threading.Event()
+    wake: list[Any] = []  # the guard condition, once the node exists
+
+    def request_stop(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+        for guard in wake:
+            guard.trigger()
+
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     node = None
     try:
         node = make_node()
+        wake.append(node.create_guard_condition(lambda: None))
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
