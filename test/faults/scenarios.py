@@ -305,20 +305,32 @@ def rate(items: Sequence[Any], since: float, until: float) -> float:
 
 def check_rate(stack: FaultStack, out: Outcome, since: float, until: float, baseline: float,
                what: str, servos: frozenset[str] = ALL_NAMES) -> None:
-    """joint_states carrying ``servos`` kept coming between ``since`` and ``until``: at least
-    30 % of the rate they had just before the fault (``baseline``, on the same shared
-    machine, whose load moves the rate by a factor of two) and at least 20 Hz."""
-    items = [j for j in stack.joints.items(since, until) if set(j.names) >= servos]
+    """joint_states carrying ``servos`` were published between ``since`` and ``until`` (by
+    header stamp, so a late client does not count against the driver): at least 30 % of the
+    rate they had just before the fault (``baseline``, on the same shared machine, whose load
+    moves the rate by a factor of two) and at least 20 Hz."""
+    stack.joints.caught_up(until)  # what was published just before ``until`` may be on its way
+    items = [j for j in stack.joints.published(since, until) if set(j.names) >= servos]
     r = rate(items, since, until)
     out.check(r >= max(0.3 * baseline, 20.0), f"joint_states at {r:.0f} Hz {what} (before the "
-              f"fault: {baseline:.0f} Hz)")
+              f"fault: {baseline:.0f} Hz; bus reads {bus_rate(stack, since, until):.0f} Hz)")
 
 
 def joint_rate(stack: FaultStack, window: float = 1.0) -> float:
-    """The current rate of complete joint_states [Hz] (the baseline for check_rate)."""
-    now = time.monotonic()
-    items = [j for j in stack.joints.items(now - window, now) if set(j.names) >= ALL_NAMES]
-    return rate(items, now - window, now)
+    """The current rate of complete joint_states [Hz] by header stamp (the baseline for
+    check_rate), over the last ``window``."""
+    until = time.monotonic()
+    stack.joints.caught_up(until)
+    items = [j for j in stack.joints.published(until - window, until)
+             if set(j.names) >= ALL_NAMES]
+    return rate(items, until - window, until)
+
+
+def bus_rate(stack: FaultStack, since: float, until: float, sid: int = FINGER_IDS[-1]) -> float:
+    """How often servo ``sid`` answered a read between ``since`` and ``until`` [Hz] (the
+    simulator's reply log: the driver's bus cycle, whatever this client received)."""
+    replies = [r for r in stack.position_replies(since=since) if r[1] == sid and r[0] <= until]
+    return rate(replies, since, until)
 
 
 def check_first_goals_reread(stack: FaultStack, out: Outcome, since: float, what: str,
@@ -425,9 +437,11 @@ def first_joints_after(stack: FaultStack, since: float, timeout: float) -> float
 
 
 def force_band(stack: FaultStack, since: float, until: float) -> list[tuple[float, float]]:
+    """Each finger's (min, max) published force with a header stamp in [since, until]."""
     bands = []
     for series in stack.forces:
-        values = [v for _, v, _ in series.items(since, until)]
+        series.caught_up(until)
+        values = [v for _, v, _ in series.published(since, until)]
         bands.append((min(values), max(values)) if values else (math.nan, math.nan))
     return bands
 
@@ -483,8 +497,8 @@ def servo_replug(stack: FaultStack, d: Durations, out: Outcome) -> None:
                 check_nothing_published(out, stack.palm.published(lo, hi), "palm/state",
                                         since=lo)
                 seen = stack.wait_diag("servo bus", lambda x: x.level == 2 and
-                                       "disconnected" in x.message, t_unplug, 0.0)
-                out.check(seen is not None and seen.t <= t_replug + 0.3,
+                                       "disconnected" in x.message, t_unplug, 0.5)
+                out.check(seen is not None and seen.pub <= t_replug + 0.3,
                           "/diagnostics did not report the servo bus as disconnected")
             check_first_goals_reread(stack, out, t_replug, f"after the {outage} s outage")
             time.sleep(0.6)
@@ -626,8 +640,8 @@ def sensor_replug(stack: FaultStack, d: Durations, out: Outcome) -> None:
                                         f"finger_{i + 1}/force", since=lo)
             check_rate(stack, out, t_unplug, t_replug, baseline, "during the sensor outage")
         if outage >= 0.3:
-            seen = stack.wait_diag("sensor link", lambda x: x.level == 2, t_unplug + 0.1, 0.0)
-            out.check(seen is not None and seen.t <= t_replug + 0.3,
+            seen = stack.wait_diag("sensor link", lambda x: x.level == 2, t_unplug + 0.1, 0.5)
+            out.check(seen is not None and seen.pub <= t_replug + 0.3,
                       "/diagnostics did not report the sensor link stale")
         time.sleep(0.8)
         lo_f, hi_f = force_band(stack, time.monotonic() - 0.3, time.monotonic())[2]
@@ -664,13 +678,14 @@ def corruption(stack: FaultStack, d: Durations, out: Outcome) -> None:
         stack.control("sensor_corrupt", fraction=0.0)
     t1 = time.monotonic()
     time.sleep(2.0 / 5.0 + 0.2)  # one more diagnostics period
-    joints: list[Joints] = stack.joints.items(t0, t1)
     check_rate(stack, out, t0, t1, baseline, "under corruption")
-    wrong = [(j.t, n, ticks_of(p), truth[n]) for j in joints
+    joints: list[Joints] = stack.joints.published(t0, t1)
+    wrong = [(round(j.pub - t0, 3), n, ticks_of(p), truth[n]) for j in joints
              for n, p in zip(j.names, j.positions, strict=False) if ticks_of(p) != truth[n]]
     out.check(not wrong, f"{len(wrong)} wrong positions published, e.g. {wrong[:3]}")
     for i, series in enumerate(stack.forces):
-        values = [v for _, v, _ in series.items(t0, t1)]
+        series.caught_up(t1)
+        values = [v for _, v, _ in series.published(t0, t1)]
         lo, hi = bands[i]
         bad = [v for v in values if not lo - 0.05 <= v <= hi + 0.05]
         out.check(len(values) >= 50 * (t1 - t0),
@@ -679,11 +694,11 @@ def corruption(stack: FaultStack, d: Durations, out: Outcome) -> None:
                   f" +-0.05 N, e.g. {bad[:3]}")
     # 1% corruption alone cannot make a servo lost (that takes 3 cycles x 3 tries corrupted
     # in a row); a stall of the loaded machine can (timeouts): noted, and it must not last.
-    lost = [x for x in stack.diag.items(t0, t1) if "feedback lost" in x.message]
+    lost = [x for x in stack.diag.published(t0, t1) if "feedback lost" in x.message]
     if lost:
         out.note(f"{len(lost)} /diagnostics reports of a lost servo under corruption, e.g. "
                  f"{lost[0].name} with {lost[0].values.get('consecutive_misses')} misses")
-    still = [x for x in stack.diag.items(t1 + 0.3) if "feedback lost" in x.message]
+    still = [x for x in stack.diag.published(t1 + 0.3) if "feedback lost" in x.message]
     out.check(not still, f"a servo still counted as lost after the corruption: {still[:1]}")
     bus1, link1 = stack.diag_latest("servo bus"), stack.diag_latest("sensor link")
     if out.check(None not in (bus0, bus1, link0, link1), "no /diagnostics to read counters"):
@@ -736,8 +751,8 @@ def _silent(stack: FaultStack, out: Outcome, sid: int) -> None:
         check_nothing_published(out, stack.palm.published(lo, hi),
                                 "palm/state (a palm servo lost)", since=lo)
     seen = stack.wait_diag(f"servo {name}", lambda x: x.level == 2 and "lost" in x.message,
-                           t_on, 0.0)
-    out.check(seen is not None and seen.t <= t_off + 0.3,
+                           t_on, 0.5)
+    out.check(seen is not None and seen.pub <= t_off + 0.3,
               f"/diagnostics did not report {name} lost")
     goals = stack.goals(since=t_on)
     # The loss is detected after feedback_loss_cycles misses; the group's other servos are
@@ -830,7 +845,7 @@ def error_bits(stack: FaultStack, d: Durations, out: Outcome) -> None:
         ok = stack.wait_diag(f"servo {name}", lambda x: x.level == 0, t_off, 3.0)
         if out.check(ok is not None, f"{name} not reported OK after the bits cleared"):
             assert ok is not None
-            worst = max(worst, ok.t - t_off)
+            worst = max(worst, ok.pub - t_off)
     out.recovered(worst, RECONNECT_LIMIT_S, "error bits cleared")
 
 
@@ -854,8 +869,8 @@ def sensor_stall(stack: FaultStack, d: Durations, out: Outcome) -> None:
         check_nothing_published(out, series.published(lo, t_off - EDGE_S), f"finger_{i + 1}/force",
                                 since=lo)
     seen = stack.wait_diag("sensor link", lambda x: x.level == 2 and "stale" in x.message,
-                           t_on, 0.0)
-    out.check(seen is not None and seen.t <= t_off + 0.3,
+                           t_on, 0.5)
+    out.check(seen is not None and seen.pub <= t_off + 0.3,
               "/diagnostics did not report the stale stream")
     time.sleep(0.5)
     now = time.monotonic()
@@ -1451,6 +1466,11 @@ def _grasp(stack: FaultStack, obj: str = "sphere_80") -> float:
     stack.control("object_place", name=obj)
     t0 = time.monotonic()
     reply = stack.call(stack.grasp_srv, Trigger.Request())
+    # A just-restarted grasp controller refuses until DDS has matched it with the driver
+    # ("try again shortly"): that is start-up, not the grasp's quality, so ask again.
+    while not reply.success and "try again" in reply.message and time.monotonic() < t0 + 15.0:
+        time.sleep(0.2)
+        reply = stack.call(stack.grasp_srv, Trigger.Request())
     if not reply.success:
         raise GraspNotSteadyError(f"grasp refused: {reply.message}")
     _wait_grasp(stack, {"holding", "lost", "empty", "fault", "idle"}, 20.0)
@@ -1503,8 +1523,8 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
         return
     positions = {i: s["position_ticks"] for i, s in stack.servo_states().items()}
     hold = {i: positions[i] for i in FINGER_IDS}
-    peak_before = max(max((v for _, v, _ in f.items(time.monotonic() - 0.5)), default=0.0)
-                      for f in stack.forces)
+    peak_before = max(max((v for _, v, _ in f.published(time.monotonic() - 0.5)),
+                          default=0.0) for f in stack.forces)
     inject()
     t_fault = time.monotonic()  # after the simulator's reply: the fault is on
     time.sleep(outage)
@@ -1514,7 +1534,8 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
     state = _grasp_state(stack)
     out.check(state in allowed, f"{what}: grasp ended in {state!r}, not {sorted(allowed)}")
     _no_squeeze(stack, out, t_fault + 0.15, t_clear, hold, what)
-    peak_after = max(max((v for _, v, _ in f.items(t_clear)), default=0.0) for f in stack.forces)
+    peak_after = max(max((v for _, v, _ in f.published(t_clear)), default=0.0)
+                     for f in stack.forces)
     out.check(peak_after <= max(peak_before + 0.5, 0.5),
               f"{what}: fingertip force rose to {peak_after:.2f} N (was {peak_before:.2f} N)")
     out.note("grasp/state: " + _state_trace(stack, t_grasp, t_fault))

@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
@@ -72,6 +73,20 @@ NODES = {
 }
 NODE_NAMES = {"driver": names.DRIVER_NODE, "kinematics": names.KINEMATICS_NODE,
               "grasp": names.GRASP_NODE}
+#: The recorders' reader history.  The public STATE profile keeps 10 samples, 50 ms of
+#: joint_states at 200 Hz: this client shares a process (and the GIL) with the 1 kHz command
+#: threads, and when it was late by more than that, DDS overwrote samples the driver had
+#: published, which then counted as "not published".  A deep reader queue (same reliability
+#: and durability, so it matches the same publishers) keeps every sample for the recorders.
+RECORD_DEPTH = 2000
+RECORD = QoSProfile(history=qos.STATE.history, depth=RECORD_DEPTH,
+                    reliability=qos.STATE.reliability, durability=qos.STATE.durability)
+#: How long a check waits for this client to catch up with what was published (it only
+#: waits that long when nothing is published at all, and the check then fails by itself).
+CATCH_UP_S = 10.0
+RECORD_LATCHED = QoSProfile(history=qos.LATCHED.history, depth=100,
+                            reliability=qos.LATCHED.reliability,
+                            durability=qos.LATCHED.durability)
 
 
 @contextlib.contextmanager
@@ -155,11 +170,12 @@ def stamp_to_monotonic(stamp: Any) -> float:
 
 @dataclass(frozen=True, slots=True)
 class Diag:
-    t: float
+    t: float  # arrival at the client (monotonic)
     name: str
     level: int
     message: str
     values: dict[str, str]
+    pub: float  # the array's header stamp: when the node collected the status (monotonic)
 
 
 class Series:
@@ -189,6 +205,19 @@ class Series:
     def last(self) -> Any | None:
         with self._lock:
             return self._items[-1] if self._items else None
+
+    def caught_up(self, until: float, timeout: float = CATCH_UP_S) -> bool:
+        """Wait until this client has received a sample stamped after ``until``: DDS delivers
+        each publisher's samples in order, so every one stamped up to ``until`` is here then
+        (the client can lag on the loaded machine; nothing is dropped, see RECORD_DEPTH)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            last = self.last()
+            if last is not None and (last[2] if isinstance(last, tuple) else last.pub) >= until:
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
 
 
 # -- the stack --------------------------------------------------------------------------------
@@ -324,24 +353,25 @@ class FaultStack:
 
         def on_diag(m: DiagnosticArray) -> None:
             t = now()
+            pub = stamp_to_monotonic(m.header.stamp)
             for st in m.status:
                 level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
                 self.diag.append(Diag(t, st.name, level, st.message,
-                                      {kv.key: kv.value for kv in st.values}))
+                                      {kv.key: kv.value for kv in st.values}, pub))
 
-        node.create_subscription(JointState, names.JOINT_STATES, on_joints, qos.STATE)
-        node.create_subscription(JointState, names.PALM_STATE, on_palm, qos.STATE)
-        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, qos.DIAGNOSTICS)
+        node.create_subscription(JointState, names.JOINT_STATES, on_joints, RECORD)
+        node.create_subscription(JointState, names.PALM_STATE, on_palm, RECORD)
+        node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, RECORD)
         for i, topic in enumerate(names.FINGER_FORCES):
             node.create_subscription(
                 WrenchStamped, topic,
                 lambda m, i=i: None if m.header.frame_id == INJECTED else self.forces[i].append(
                     (now(), m.wrench.force.z, stamp_to_monotonic(m.header.stamp))),
-                qos.STATE,
+                RECORD,
             )
         node.create_subscription(
             String, names.GRASP_STATE, lambda m: self.grasp_states.append((now(), m.data)),
-            qos.LATCHED,
+            RECORD_LATCHED,
         )
         self.height_pub = node.create_publisher(Float64, names.PALM_HEIGHT_CMD, qos.COMMAND)
         self.mode_pub = node.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
@@ -481,15 +511,17 @@ class FaultStack:
     # -- diagnostics ------------------------------------------------------------------------------
     def diag_items(self, suffix: str, since: float = -math.inf,
                    until: float = math.inf) -> list[Diag]:
-        return [d for d in self.diag.items(since, until) if d.name.endswith(suffix)]
+        """Statuses named ``*suffix`` collected (header stamp) in [since, until]."""
+        return [d for d in self.diag.published(since, until) if d.name.endswith(suffix)]
 
     def diag_latest(self, suffix: str) -> Diag | None:
-        items = self.diag_items(suffix, time.monotonic() - 3.0)
+        items = [d for d in self.diag.items(time.monotonic() - 3.0) if d.name.endswith(suffix)]
         return items[-1] if items else None
 
     def wait_diag(self, suffix: str, predicate: Callable[[Diag], bool], since: float,
                   timeout: float) -> Diag | None:
-        """The first status named ``*suffix`` after ``since`` for which ``predicate`` holds."""
+        """The first status named ``*suffix`` collected after ``since`` (header stamp) for which
+        ``predicate`` holds, waiting up to ``timeout`` for it to arrive."""
         deadline = time.monotonic() + timeout
         while True:
             for d in self.diag_items(suffix, since):

@@ -28,7 +28,11 @@ def rig() -> Iterator[tuple[HardwareSim, HandIO]]:
     with HardwareSim(servo_initial_positions=dict(INITIAL), servo_angle_limits=limits,
                      physics=False, control_socket=False) as sim:
         assert sim.sensor_port is not None
-        io = HandIO(HandIOSettings(sim.servo_port, sim.sensor_port, adapter_margin_s=0.01,
+        # A 0.1 s reply margin (the driver's is 4 ms): these tests check HandIO's fault rules,
+        # not its timing, and the simulator's threads share this process (and its GIL) with
+        # the session's fault stack client, so on the loaded machine a reply can be 10 ms late
+        # and a 10 ms margin made connect fail ("answers PING but not READ").
+        io = HandIO(HandIOSettings(sim.servo_port, sim.sensor_port, adapter_margin_s=0.1,
                                    reconnect_interval_s=0.05), hand, default_calibration())
         io.configure(time.monotonic())
         io.activate()
