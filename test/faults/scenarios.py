@@ -362,6 +362,33 @@ def wait_quiet(stack: FaultStack, quiet: float = 0.5, timeout: float = 5.0) -> N
     wait_for(calm, timeout, f"{quiet} s without goals on the bus", poll=0.05)
 
 
+#: Marker commands of :func:`drain`, outside every value the command streams and
+#: commands_work send (palm heights 0.05..0.08 m, finger ticks 2000..2999, 0.2/0.25 rad).
+DRAIN_HEIGHT_M = 0.045
+DRAIN_FINGER_RAD = -0.1
+
+
+def drain(stack: FaultStack, quiet: float = 0.5, timeout: float = 10.0) -> None:
+    """Every command sent so far has reached the bus (or been dropped): a marker palm height
+    (through kinematics) and a marker finger target (straight to the driver) are sent and
+    awaited on the bus.  Each path keeps the order of its messages, so nothing sent before a
+    marker can arrive after it, however late a loaded node is; a fixed quiet time alone
+    (0.5 s) was not enough under load.  Then ``quiet`` s without goals (the grasp
+    controller's own holds)."""
+    palm = ticks_of(stack.workspace.servo_targets_for_height(DRAIN_HEIGHT_M)[0])
+    finger = ticks_of(DRAIN_FINGER_RAD)
+    t0 = time.monotonic()
+    stack.height_pub.publish(Float64(data=DRAIN_HEIGHT_M))
+    stack.targets_pub.publish(joint_state(["finger_1"], [DRAIN_FINGER_RAD]))
+
+    def arrived() -> bool:
+        got = {(i, k) for _, i, k in stack.goals(since=t0)}
+        return (PALM_IDS[0], palm) in got and (FINGER_IDS[0], finger) in got
+
+    wait_for(arrived, timeout, "the marker commands on the bus", poll=0.05)
+    wait_quiet(stack, quiet, timeout)
+
+
 def check_late(stack: FaultStack, out: Outcome, streams: CommandStreams,
                goals: Sequence[tuple[float, int, int]], t_end: float, what: str,
                window: float = 0.5) -> None:
@@ -944,7 +971,7 @@ def _check_memory(stack: FaultStack, out: Outcome, before: dict[str, float],
     the keep-last-10 command QoS and the driver's one-write-per-message path.""",
 )
 def flood(stack: FaultStack, d: Durations, out: Outcome) -> None:
-    wait_quiet(stack)
+    drain(stack)
     before = _memory(stack)
     baseline = joint_rate(stack)
     streams = CommandStreams(stack, d.flood_hz, steps=1000)
@@ -1086,7 +1113,7 @@ def malformed_messages(rng: random.Random, stack: FaultStack) -> Iterable[tuple[
     grasp controller running joint_states and finger_N/force (its inputs).""",
 )
 def malformed(stack: FaultStack, d: Durations, out: Outcome) -> None:
-    wait_quiet(stack)
+    drain(stack)
     before = _memory(stack)
     offsets = stack.log_offsets()
     grasp_before = stack.grasp_states.last()
@@ -1149,7 +1176,7 @@ def params(stack: FaultStack, d: Durations, out: Outcome) -> None:
     groups = [("driver", BAD_DRIVER_PARAMS), ("kinematics", BAD_KINEMATICS_PARAMS)]
     if stack.with_grasp and stack.alive("grasp"):
         groups.append(("grasp", BAD_GRASP_PARAMS))
-    wait_quiet(stack)
+    drain(stack)
     for key, bad in groups:
         param_names = sorted({n for n, _ in bad})
         original = stack.get_params(key, param_names)
@@ -1523,8 +1550,15 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
         return
     positions = {i: s["position_ticks"] for i, s in stack.servo_states().items()}
     hold = {i: positions[i] for i in FINGER_IDS}
-    peak_before = max(max((v for _, v, _ in f.published(time.monotonic() - 0.5)),
-                          default=0.0) for f in stack.forces)
+    t_peak = time.monotonic()
+    before = []
+    for f in stack.forces:
+        f.caught_up(t_peak)
+        before += [v for _, v, _ in f.published(t_peak - 0.5, t_peak)]
+    if not out.check(bool(before), f"{what}: no fingertip force published while holding"):
+        _finish_grasp(stack, out)
+        return
+    peak_before = max(before)
     inject()
     t_fault = time.monotonic()  # after the simulator's reply: the fault is on
     time.sleep(outage)
@@ -1534,7 +1568,10 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
     state = _grasp_state(stack)
     out.check(state in allowed, f"{what}: grasp ended in {state!r}, not {sorted(allowed)}")
     _no_squeeze(stack, out, t_fault + 0.15, t_clear, hold, what)
-    peak_after = max(max((v for _, v, _ in f.published(t_clear)), default=0.0)
+    t_after = time.monotonic()
+    for f in stack.forces:
+        f.caught_up(t_after)
+    peak_after = max(max((v for _, v, _ in f.published(t_clear, t_after)), default=0.0)
                      for f in stack.forces)
     out.check(peak_after <= max(peak_before + 0.5, 0.5),
               f"{what}: fingertip force rose to {peak_after:.2f} N (was {peak_before:.2f} N)")
