@@ -111,7 +111,9 @@ class Outcome:
     def recovered(self, seconds: float | None, limit: float | None = None, what: str = "") -> None:
         """Keep the worst recovery time; fail when it exceeds ``limit``."""
         if seconds is None:
-            self.failures.append(f"{what}: never recovered")
+            global _last_miss
+            self.failures.append(f"{what}: never recovered{_last_miss}")
+            _last_miss = ""
             return
         self.recovery_s = seconds if self.recovery_s is None else max(self.recovery_s, seconds)
         if limit is not None:
@@ -128,6 +130,8 @@ class Outcome:
 
 
 Run = Callable[[FaultStack, Durations, Outcome], None]
+#: What first_force_after / first_joints_after saw when they gave up (for the failure text).
+_last_miss = ""
 
 
 @dataclass(frozen=True)
@@ -445,6 +449,9 @@ def first_force_after(stack: FaultStack, since: float, timeout: float) -> float 
         wait_for(lambda: all(f.published(since) for f in stack.forces), timeout,
                  "forces on every finger", poll=0.005)
     except TimeoutError:
+        _missed(stack, since, [("finger_1/force", stack.forces[0]),
+                               ("finger_2/force", stack.forces[1]),
+                               ("finger_3/force", stack.forces[2])], "sensor link")
         return None
     return max(f.published(since)[0][2] for f in stack.forces) - since
 
@@ -459,8 +466,27 @@ def first_joints_after(stack: FaultStack, since: float, timeout: float) -> float
     try:
         j = wait_for(complete, timeout, "joint_states", poll=0.005)
     except TimeoutError:
+        _missed(stack, since, [("joint_states", stack.joints)], "servo bus")
         return None
     return j.pub - since
+
+
+def _missed(stack: FaultStack, since: float, series: Sequence[tuple[str, Any]],
+            diag: str) -> None:
+    """Describe, for the failure text, what the client had when data did not come back."""
+    global _last_miss
+    parts = []
+    for name, ser in series:
+        last = ser.last()
+        if last is None:
+            parts.append(f"{name}: nothing ever")
+            continue
+        pub, t = (last[2], last[0]) if isinstance(last, tuple) else (last.pub, last.t)
+        parts.append(f"{name}: last stamped {pub - since:+.3f} s, received {t - since:+.3f} s")
+    d = stack.diag_latest(diag)
+    if d is not None:
+        parts.append(f"{diag} at {d.pub - since:+.3f} s: '{d.message}' {d.values}")
+    _last_miss = " (" + "; ".join(parts) + ")"
 
 
 def force_band(stack: FaultStack, since: float, until: float) -> list[tuple[float, float]]:

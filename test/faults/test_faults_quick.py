@@ -11,10 +11,6 @@ import pytest
 from .scenarios import QUICK, SCENARIOS, Scenario, run_scenario, selected
 from .stackctl import ROOT, FaultStack
 
-# Not yet stable on a loaded 2-core machine (two scenarios failed once in a clean-clone CI run
-# while other stacks ran beside it): kept behind --run-slow until the suite is hardened.
-pytestmark = pytest.mark.slow
-
 
 def test_docs_describe_every_scenario() -> None:
     """docs/faults.md lists every scenario by its key (bench/faults.py --docs prints the rows)."""
