@@ -38,11 +38,13 @@ from bricard_hand_msgs_py import names
 
 from .stackctl import (
     ALL_NAMES,
+    DIAG_RATE_HZ,
     FINGER_IDS,
     INITIAL,
     INJECTED,
     PALM_IDS,
     SENSOR_STALE_S,
+    Diag,
     FaultStack,
     Joints,
     angle_of,
@@ -111,7 +113,9 @@ class Outcome:
     def recovered(self, seconds: float | None, limit: float | None = None, what: str = "") -> None:
         """Keep the worst recovery time; fail when it exceeds ``limit``."""
         if seconds is None:
-            self.failures.append(f"{what}: never recovered")
+            global _last_miss
+            self.failures.append(f"{what}: never recovered{_last_miss}")
+            _last_miss = ""
             return
         self.recovery_s = seconds if self.recovery_s is None else max(self.recovery_s, seconds)
         if limit is not None:
@@ -128,6 +132,8 @@ class Outcome:
 
 
 Run = Callable[[FaultStack, Durations, Outcome], None]
+#: What first_force_after / first_joints_after saw when they gave up (for the failure text).
+_last_miss = ""
 
 
 @dataclass(frozen=True)
@@ -305,20 +311,32 @@ def rate(items: Sequence[Any], since: float, until: float) -> float:
 
 def check_rate(stack: FaultStack, out: Outcome, since: float, until: float, baseline: float,
                what: str, servos: frozenset[str] = ALL_NAMES) -> None:
-    """joint_states carrying ``servos`` kept coming between ``since`` and ``until``: at least
-    30 % of the rate they had just before the fault (``baseline``, on the same shared
-    machine, whose load moves the rate by a factor of two) and at least 20 Hz."""
-    items = [j for j in stack.joints.items(since, until) if set(j.names) >= servos]
+    """joint_states carrying ``servos`` were published between ``since`` and ``until`` (by
+    header stamp, so a late client does not count against the driver): at least 30 % of the
+    rate they had just before the fault (``baseline``, on the same shared machine, whose load
+    moves the rate by a factor of two) and at least 20 Hz."""
+    stack.joints.caught_up(until)  # what was published just before ``until`` may be on its way
+    items = [j for j in stack.joints.published(since, until) if set(j.names) >= servos]
     r = rate(items, since, until)
     out.check(r >= max(0.3 * baseline, 20.0), f"joint_states at {r:.0f} Hz {what} (before the "
-              f"fault: {baseline:.0f} Hz)")
+              f"fault: {baseline:.0f} Hz; bus reads {bus_rate(stack, since, until):.0f} Hz)")
 
 
 def joint_rate(stack: FaultStack, window: float = 1.0) -> float:
-    """The current rate of complete joint_states [Hz] (the baseline for check_rate)."""
-    now = time.monotonic()
-    items = [j for j in stack.joints.items(now - window, now) if set(j.names) >= ALL_NAMES]
-    return rate(items, now - window, now)
+    """The current rate of complete joint_states [Hz] by header stamp (the baseline for
+    check_rate), over the last ``window``."""
+    until = time.monotonic()
+    stack.joints.caught_up(until)
+    items = [j for j in stack.joints.published(until - window, until)
+             if set(j.names) >= ALL_NAMES]
+    return rate(items, until - window, until)
+
+
+def bus_rate(stack: FaultStack, since: float, until: float, sid: int = FINGER_IDS[-1]) -> float:
+    """How often servo ``sid`` answered a read between ``since`` and ``until`` [Hz] (the
+    simulator's reply log: the driver's bus cycle, whatever this client received)."""
+    replies = [r for r in stack.position_replies(since=since) if r[1] == sid and r[0] <= until]
+    return rate(replies, since, until)
 
 
 def check_first_goals_reread(stack: FaultStack, out: Outcome, since: float, what: str,
@@ -348,6 +366,33 @@ def wait_quiet(stack: FaultStack, quiet: float = 0.5, timeout: float = 5.0) -> N
         return not stack.goals(since=time.monotonic() - quiet)
 
     wait_for(calm, timeout, f"{quiet} s without goals on the bus", poll=0.05)
+
+
+#: Marker commands of :func:`drain`, outside every value the command streams and
+#: commands_work send (palm heights 0.05..0.08 m, finger ticks 2000..2999, 0.2/0.25 rad).
+DRAIN_HEIGHT_M = 0.045
+DRAIN_FINGER_RAD = -0.1
+
+
+def drain(stack: FaultStack, quiet: float = 0.5, timeout: float = 10.0) -> None:
+    """Every command sent so far has reached the bus (or been dropped): a marker palm height
+    (through kinematics) and a marker finger target (straight to the driver) are sent and
+    awaited on the bus.  Each path keeps the order of its messages, so nothing sent before a
+    marker can arrive after it, however late a loaded node is; a fixed quiet time alone
+    (0.5 s) was not enough under load.  Then ``quiet`` s without goals (the grasp
+    controller's own holds)."""
+    palm = ticks_of(stack.workspace.servo_targets_for_height(DRAIN_HEIGHT_M)[0])
+    finger = ticks_of(DRAIN_FINGER_RAD)
+    t0 = time.monotonic()
+    stack.height_pub.publish(Float64(data=DRAIN_HEIGHT_M))
+    stack.targets_pub.publish(joint_state(["finger_1"], [DRAIN_FINGER_RAD]))
+
+    def arrived() -> bool:
+        got = {(i, k) for _, i, k in stack.goals(since=t0)}
+        return (PALM_IDS[0], palm) in got and (FINGER_IDS[0], finger) in got
+
+    wait_for(arrived, timeout, "the marker commands on the bus", poll=0.05)
+    wait_quiet(stack, quiet, timeout)
 
 
 def check_late(stack: FaultStack, out: Outcome, streams: CommandStreams,
@@ -406,6 +451,9 @@ def first_force_after(stack: FaultStack, since: float, timeout: float) -> float 
         wait_for(lambda: all(f.published(since) for f in stack.forces), timeout,
                  "forces on every finger", poll=0.005)
     except TimeoutError:
+        _missed(stack, since, [("finger_1/force", stack.forces[0]),
+                               ("finger_2/force", stack.forces[1]),
+                               ("finger_3/force", stack.forces[2])], "sensor link")
         return None
     return max(f.published(since)[0][2] for f in stack.forces) - since
 
@@ -420,14 +468,35 @@ def first_joints_after(stack: FaultStack, since: float, timeout: float) -> float
     try:
         j = wait_for(complete, timeout, "joint_states", poll=0.005)
     except TimeoutError:
+        _missed(stack, since, [("joint_states", stack.joints)], "servo bus")
         return None
     return j.pub - since
 
 
+def _missed(stack: FaultStack, since: float, series: Sequence[tuple[str, Any]],
+            diag: str) -> None:
+    """Describe, for the failure text, what the client had when data did not come back."""
+    global _last_miss
+    parts = []
+    for name, ser in series:
+        last = ser.last()
+        if last is None:
+            parts.append(f"{name}: nothing ever")
+            continue
+        pub, t = (last[2], last[0]) if isinstance(last, tuple) else (last.pub, last.t)
+        parts.append(f"{name}: last stamped {pub - since:+.3f} s, received {t - since:+.3f} s")
+    d = stack.diag_latest(diag)
+    if d is not None:
+        parts.append(f"{diag} at {d.pub - since:+.3f} s: '{d.message}' {d.values}")
+    _last_miss = " (" + "; ".join(parts) + ")"
+
+
 def force_band(stack: FaultStack, since: float, until: float) -> list[tuple[float, float]]:
+    """Each finger's (min, max) published force with a header stamp in [since, until]."""
     bands = []
     for series in stack.forces:
-        values = [v for _, v, _ in series.items(since, until)]
+        series.caught_up(until)
+        values = [v for _, v, _ in series.published(since, until)]
         bands.append((min(values), max(values)) if values else (math.nan, math.nan))
     return bands
 
@@ -483,8 +552,8 @@ def servo_replug(stack: FaultStack, d: Durations, out: Outcome) -> None:
                 check_nothing_published(out, stack.palm.published(lo, hi), "palm/state",
                                         since=lo)
                 seen = stack.wait_diag("servo bus", lambda x: x.level == 2 and
-                                       "disconnected" in x.message, t_unplug, 0.0)
-                out.check(seen is not None and seen.t <= t_replug + 0.3,
+                                       "disconnected" in x.message, t_unplug, 0.5)
+                out.check(seen is not None and seen.pub <= t_replug + 0.3,
                           "/diagnostics did not report the servo bus as disconnected")
             check_first_goals_reread(stack, out, t_replug, f"after the {outage} s outage")
             time.sleep(0.6)
@@ -626,8 +695,8 @@ def sensor_replug(stack: FaultStack, d: Durations, out: Outcome) -> None:
                                         f"finger_{i + 1}/force", since=lo)
             check_rate(stack, out, t_unplug, t_replug, baseline, "during the sensor outage")
         if outage >= 0.3:
-            seen = stack.wait_diag("sensor link", lambda x: x.level == 2, t_unplug + 0.1, 0.0)
-            out.check(seen is not None and seen.t <= t_replug + 0.3,
+            seen = stack.wait_diag("sensor link", lambda x: x.level == 2, t_unplug + 0.1, 0.5)
+            out.check(seen is not None and seen.pub <= t_replug + 0.3,
                       "/diagnostics did not report the sensor link stale")
         time.sleep(0.8)
         lo_f, hi_f = force_band(stack, time.monotonic() - 0.3, time.monotonic())[2]
@@ -664,13 +733,14 @@ def corruption(stack: FaultStack, d: Durations, out: Outcome) -> None:
         stack.control("sensor_corrupt", fraction=0.0)
     t1 = time.monotonic()
     time.sleep(2.0 / 5.0 + 0.2)  # one more diagnostics period
-    joints: list[Joints] = stack.joints.items(t0, t1)
     check_rate(stack, out, t0, t1, baseline, "under corruption")
-    wrong = [(j.t, n, ticks_of(p), truth[n]) for j in joints
+    joints: list[Joints] = stack.joints.published(t0, t1)
+    wrong = [(round(j.pub - t0, 3), n, ticks_of(p), truth[n]) for j in joints
              for n, p in zip(j.names, j.positions, strict=False) if ticks_of(p) != truth[n]]
     out.check(not wrong, f"{len(wrong)} wrong positions published, e.g. {wrong[:3]}")
     for i, series in enumerate(stack.forces):
-        values = [v for _, v, _ in series.items(t0, t1)]
+        series.caught_up(t1)
+        values = [v for _, v, _ in series.published(t0, t1)]
         lo, hi = bands[i]
         bad = [v for v in values if not lo - 0.05 <= v <= hi + 0.05]
         out.check(len(values) >= 50 * (t1 - t0),
@@ -679,12 +749,30 @@ def corruption(stack: FaultStack, d: Durations, out: Outcome) -> None:
                   f" +-0.05 N, e.g. {bad[:3]}")
     # 1% corruption alone cannot make a servo lost (that takes 3 cycles x 3 tries corrupted
     # in a row); a stall of the loaded machine can (timeouts): noted, and it must not last.
-    lost = [x for x in stack.diag.items(t0, t1) if "feedback lost" in x.message]
+    lost = [x for x in stack.diag.published(t0, t1) if "feedback lost" in x.message]
     if lost:
         out.note(f"{len(lost)} /diagnostics reports of a lost servo under corruption, e.g. "
                  f"{lost[0].name} with {lost[0].values.get('consecutive_misses')} misses")
-    still = [x for x in stack.diag.items(t1 + 0.3) if "feedback lost" in x.message]
-    out.check(not still, f"a servo still counted as lost after the corruption: {still[:1]}")
+    # Once the noise is gone, no servo may stay lost: within 1 s every servo's latest status
+    # is not "feedback lost".  A stall of the loaded machine right after the noise can make a
+    # servo lost again for a moment (4 misses in a row, 5 in the whole 60 s soak): noted.
+    t_check = t1 + 0.3
+
+    def still_lost() -> list[Diag]:
+        latest = {n: stack.diag_items(f"servo {n}", t_check) for n in names.SERVO_NAMES}
+        return [d[-1] if d else None for d in latest.values()
+                if not d or "feedback lost" in d[-1].message]
+
+    try:
+        wait_for(lambda: not still_lost(), RECONNECT_LIMIT_S + 1.0 / DIAG_RATE_HZ,
+                 "every servo reported not lost", poll=0.05)
+    except TimeoutError:
+        out.check(False, f"a servo still counted as lost after the corruption: "
+                  f"{still_lost()[:1]}")
+    again = [x for x in stack.diag.published(t_check) if "feedback lost" in x.message]
+    if again:
+        out.note(f"{again[0].name} lost for a moment after the noise (misses in a row "
+                 f"{again[0].values.get('consecutive_misses')}), then back")
     bus1, link1 = stack.diag_latest("servo bus"), stack.diag_latest("sensor link")
     if out.check(None not in (bus0, bus1, link0, link1), "no /diagnostics to read counters"):
         assert bus0 and bus1 and link0 and link1
@@ -736,8 +824,8 @@ def _silent(stack: FaultStack, out: Outcome, sid: int) -> None:
         check_nothing_published(out, stack.palm.published(lo, hi),
                                 "palm/state (a palm servo lost)", since=lo)
     seen = stack.wait_diag(f"servo {name}", lambda x: x.level == 2 and "lost" in x.message,
-                           t_on, 0.0)
-    out.check(seen is not None and seen.t <= t_off + 0.3,
+                           t_on, 0.5)
+    out.check(seen is not None and seen.pub <= t_off + 0.3,
               f"/diagnostics did not report {name} lost")
     goals = stack.goals(since=t_on)
     # The loss is detected after feedback_loss_cycles misses; the group's other servos are
@@ -830,7 +918,7 @@ def error_bits(stack: FaultStack, d: Durations, out: Outcome) -> None:
         ok = stack.wait_diag(f"servo {name}", lambda x: x.level == 0, t_off, 3.0)
         if out.check(ok is not None, f"{name} not reported OK after the bits cleared"):
             assert ok is not None
-            worst = max(worst, ok.t - t_off)
+            worst = max(worst, ok.pub - t_off)
     out.recovered(worst, RECONNECT_LIMIT_S, "error bits cleared")
 
 
@@ -854,8 +942,8 @@ def sensor_stall(stack: FaultStack, d: Durations, out: Outcome) -> None:
         check_nothing_published(out, series.published(lo, t_off - EDGE_S), f"finger_{i + 1}/force",
                                 since=lo)
     seen = stack.wait_diag("sensor link", lambda x: x.level == 2 and "stale" in x.message,
-                           t_on, 0.0)
-    out.check(seen is not None and seen.t <= t_off + 0.3,
+                           t_on, 0.5)
+    out.check(seen is not None and seen.pub <= t_off + 0.3,
               "/diagnostics did not report the stale stream")
     time.sleep(0.5)
     now = time.monotonic()
@@ -929,7 +1017,7 @@ def _check_memory(stack: FaultStack, out: Outcome, before: dict[str, float],
     the keep-last-10 command QoS and the driver's one-write-per-message path.""",
 )
 def flood(stack: FaultStack, d: Durations, out: Outcome) -> None:
-    wait_quiet(stack)
+    drain(stack)
     before = _memory(stack)
     baseline = joint_rate(stack)
     streams = CommandStreams(stack, d.flood_hz, steps=1000)
@@ -1071,7 +1159,7 @@ def malformed_messages(rng: random.Random, stack: FaultStack) -> Iterable[tuple[
     grasp controller running joint_states and finger_N/force (its inputs).""",
 )
 def malformed(stack: FaultStack, d: Durations, out: Outcome) -> None:
-    wait_quiet(stack)
+    drain(stack)
     before = _memory(stack)
     offsets = stack.log_offsets()
     grasp_before = stack.grasp_states.last()
@@ -1134,7 +1222,7 @@ def params(stack: FaultStack, d: Durations, out: Outcome) -> None:
     groups = [("driver", BAD_DRIVER_PARAMS), ("kinematics", BAD_KINEMATICS_PARAMS)]
     if stack.with_grasp and stack.alive("grasp"):
         groups.append(("grasp", BAD_GRASP_PARAMS))
-    wait_quiet(stack)
+    drain(stack)
     for key, bad in groups:
         param_names = sorted({n for n, _ in bad})
         original = stack.get_params(key, param_names)
@@ -1451,6 +1539,11 @@ def _grasp(stack: FaultStack, obj: str = "sphere_80") -> float:
     stack.control("object_place", name=obj)
     t0 = time.monotonic()
     reply = stack.call(stack.grasp_srv, Trigger.Request())
+    # A just-restarted grasp controller refuses until DDS has matched it with the driver
+    # ("try again shortly"): that is start-up, not the grasp's quality, so ask again.
+    while not reply.success and "try again" in reply.message and time.monotonic() < t0 + 15.0:
+        time.sleep(0.2)
+        reply = stack.call(stack.grasp_srv, Trigger.Request())
     if not reply.success:
         raise GraspNotSteadyError(f"grasp refused: {reply.message}")
     _wait_grasp(stack, {"holding", "lost", "empty", "fault", "idle"}, 20.0)
@@ -1503,8 +1596,15 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
         return
     positions = {i: s["position_ticks"] for i, s in stack.servo_states().items()}
     hold = {i: positions[i] for i in FINGER_IDS}
-    peak_before = max(max((v for _, v, _ in f.items(time.monotonic() - 0.5)), default=0.0)
-                      for f in stack.forces)
+    t_peak = time.monotonic()
+    before = []
+    for f in stack.forces:
+        f.caught_up(t_peak)
+        before += [v for _, v, _ in f.published(t_peak - 0.5, t_peak)]
+    if not out.check(bool(before), f"{what}: no fingertip force published while holding"):
+        _finish_grasp(stack, out)
+        return
+    peak_before = max(before)
     inject()
     t_fault = time.monotonic()  # after the simulator's reply: the fault is on
     time.sleep(outage)
@@ -1514,7 +1614,11 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
     state = _grasp_state(stack)
     out.check(state in allowed, f"{what}: grasp ended in {state!r}, not {sorted(allowed)}")
     _no_squeeze(stack, out, t_fault + 0.15, t_clear, hold, what)
-    peak_after = max(max((v for _, v, _ in f.items(t_clear)), default=0.0) for f in stack.forces)
+    t_after = time.monotonic()
+    for f in stack.forces:
+        f.caught_up(t_after)
+    peak_after = max(max((v for _, v, _ in f.published(t_clear, t_after)), default=0.0)
+                     for f in stack.forces)
     out.check(peak_after <= max(peak_before + 0.5, 0.5),
               f"{what}: fingertip force rose to {peak_after:.2f} N (was {peak_before:.2f} N)")
     out.note("grasp/state: " + _state_trace(stack, t_grasp, t_fault))
