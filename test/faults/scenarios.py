@@ -59,12 +59,6 @@ RECONNECT_LIMIT_S = 1.0  # the issue: reconnect within 1 s of the port reappeari
 #: starts reading, up to a few ms before the read itself, so a window ends this much before
 #: the fault's removal (and starts this much after its onset, for what was already read).
 EDGE_S = 0.05
-#: Known, not ours to fix here (bricard_hand_msgs_py.runtime): SIGTERM raises
-#: KeyboardInterrupt from a Python signal handler; when it lands while rclpy converts an
-#: incoming message, pybind11 turns it into this RuntimeError, which run_node does not catch.
-#: The node's close() still runs (its ``finally``), but the process exits 1 with a traceback.
-#: Reported as a note (docs/faults.md, section 5) instead of failing every few runs.
-SIGTERM_RACE = "Unable to convert call argument"
 GRASP_MISSING = "grasp_node not installed yet"
 NO_WORLD = "hardware_sim has no object world (object_place) yet"
 
@@ -1262,11 +1256,8 @@ def _kill(stack: FaultStack, out: Outcome, key: str, sig: int) -> tuple[float, i
     code = proc.popen.poll()
     took = time.monotonic() - t_kill
     if sig == signal.SIGTERM:
-        if code == 1 and SIGTERM_RACE in proc.log_text():
-            out.note(f"KNOWN: {key} exited 1 on SIGTERM: the KeyboardInterrupt landed in rclpy's "
-                     "message conversion (RuntimeError); close() ran")
-        else:
-            out.check(code == 0, f"{key} exited with {code} after SIGTERM (expected a clean 0)")
+        # run_node stops on a flag (no exception thrown into rclpy): a clean 0, every time
+        out.check(code == 0, f"{key} exited with {code} after SIGTERM (expected a clean 0)")
         out.check(took <= 5.0, f"{key} needed {took:.1f} s to stop on SIGTERM")
     return t_kill, code
 
@@ -1840,8 +1831,6 @@ def run_scenario(stack: FaultStack, sc: Scenario, d: Durations) -> Outcome:
         stack.broken = True
     logs = stack.new_log_text(offsets)
     for key, text in logs.items():
-        if key in sc.kills and SIGTERM_RACE in text and text.count("Traceback") == 1:
-            text = text.replace("Traceback", "")  # the known SIGTERM race, noted by _kill
         for marker in ("Traceback", "bus cycle failed", "Exception in"):
             if marker in text:
                 line = next(ln for ln in text.splitlines() if marker in ln)
