@@ -107,13 +107,13 @@ def _settle_on_height(hand: Hand, height: float) -> None:
         pos = hand.positions()
         return all(abs(pos[i] - t) <= 2 for i, t in zip(PALM_IDS, expected, strict=True))
 
-    # Not a timing test: the move itself takes ~0.3 s, the rest is margin for a loaded host.
-    wait_for(reached, 5.0, f"palm servos at transmission(IK({height})) = {expected} ticks")
+    # The bar: within 1 s of the command (the move itself takes ~0.3 s).
+    wait_for(reached, 1.0, f"palm servos at transmission(IK({height})) = {expected} ticks")
 
     def palm_reports() -> bool:
         return bool(hand.palm_state) and abs(hand.palm_state[-1].position[2] - height) <= 5e-4
 
-    wait_for(palm_reports, 2.0, f"palm/state L3 = {height} m within 0.5 mm")
+    wait_for(palm_reports, 1.0, f"palm/state L3 = {height} m within 0.5 mm")
 
 
 def test_01_startup_writes_no_goal_but_the_present_positions(hand: Hand) -> None:

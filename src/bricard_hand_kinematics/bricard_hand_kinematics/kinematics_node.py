@@ -132,6 +132,7 @@ class KinematicsNode(Node):
         return now - self._matched_at >= MATCH_SETTLE_S
 
     def _flush_pending(self) -> None:
+        listens = self._driver_listens()  # also when idle: the match settles before a command
         if self._pending is None:
             return
         since, angles = self._pending
@@ -141,7 +142,7 @@ class KinematicsNode(Node):
                 f"palm command dropped: no driver subscribed to {names.SERVO_TARGETS} within "
                 f"{self._pending_timeout:g} s"
             )
-        elif self._driver_listens():
+        elif listens:
             self._publish_targets(angles)
 
     def _on_palm_state(self, msg: JointState) -> None:
