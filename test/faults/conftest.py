@@ -1,4 +1,7 @@
-"""One simulated hand for every fault scenario of the session (started once, ~10 s)."""
+"""One simulated hand for every fault scenario of this package (started once, ~10 s).
+
+Package scope, not session: the stack must be gone before other test packages start their
+own stacks in the same ROS domain and namespace (two drivers on one topic otherwise)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ import pytest
 from .stackctl import FaultStack, sigterm_as_interrupt
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def fault_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultStack]:
     stack = FaultStack(tmp_path_factory.mktemp("faults"))
     with sigterm_as_interrupt():
