@@ -101,3 +101,45 @@ def test_servos_work_without_the_sensor_board_and_forces_come_when_it_does() -> 
                 samples = () if result.stale else result.samples
         finally:
             io.cleanup()
+
+
+def test_a_goal_during_the_servo_read_is_written_as_the_read_ends(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    target = present["finger_2"] + 0.05
+    mark = time.monotonic()
+    # the cycle holds the servo lock: the call returns at once, nothing is written yet
+    goals = _while_held(io._lock, lambda: io.set_targets({"finger_2": target}))
+    assert set(goals) == {5}
+    assert not [g for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 5]
+    io.read_servos(time.monotonic())  # the read ends: the handed-over goal goes out
+    written = [g for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 5]
+    assert [int(g[2]) for g in written] == [goals[5]]
+
+
+def test_a_stop_drops_a_handed_over_goal(rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    mark = time.monotonic()
+    goals = _while_held(io._lock,
+                        lambda: io.set_targets({"finger_3": present["finger_3"] + 0.1}))
+    assert io.stop()
+    io.read_servos(time.monotonic())
+    io.read_servos(time.monotonic())
+    written = {int(g[2]) for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 6}
+    assert goals[6] not in written, "the stop's hold was followed by the dropped goal"
+    assert written, "the stop's hold was written"
+
+
+def test_a_handed_over_goal_is_checked_again_when_written(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    _while_held(io._lock, lambda: io.set_targets({"finger_1": present["finger_1"] + 0.1}))
+    io.disable_torque()  # relaxed in between: the goal must not be written
+    mark = time.monotonic()
+    rejected = io.stats.goals_rejected
+    io.read_servos(time.monotonic())
+    assert not [g for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 4]
+    assert io.stats.goals_rejected == rejected + 1

@@ -5,7 +5,9 @@ driver promises:
 
 - activation writes every goal equal to the present position *before* torque goes on, so the
   hand never jumps; a servo found outside its configured limits refuses activation;
-- a target outside a servo's configured limits is refused whole (never clamped);
+- a target outside a servo's configured limits is refused whole (never clamped); a valid one
+  is written at once, or, while the bus cycle holds the bus for its read, the moment that
+  read ends (checked again then; a stop or a lost bus drops it);
 - a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held:
   goals for any servo of that group are refused until it answers again;
 - a hold (stop, a lost servo's group, a reconnect) is the measured position clamped into the
@@ -114,6 +116,8 @@ class HandIO:
         self.active = False
         self._lock = threading.RLock()  # the servo bus and everything about the servos
         self._sensor_lock = threading.Lock()  # the sensor link
+        self._pending: dict[int, int] = {}  # goals accepted while the cycle held the bus
+        self._pending_lock = threading.Lock()
         self._readings: dict[int, JointReading] = {}
         self._goals: dict[int, int] = {}
         self._servo_connected = False
@@ -268,31 +272,70 @@ class HandIO:
 
     # -- commands --------------------------------------------------------------------------
     def set_targets(self, targets: Mapping[str, float]) -> dict[int, int]:
-        """Validate and write goal angles [rad] by servo name now; returns the goals written.
+        """Validate and write goal angles [rad] by servo name now; returns the goals accepted.
 
         Raises :class:`GoalRejectedError` (nothing written) for limits, unknown names, a relaxed or
-        disconnected hand, or a servo whose feedback is lost.
+        disconnected hand, or a servo whose feedback is lost.  If the bus cycle is in the middle
+        of its read (it holds the servo lock for a SYNC READ, longer when it retries a late
+        reply), the goals are handed to it and written the moment the read ends, checked
+        again then: a caller never waits for the bus, and the next cycle is not waited for.
         """
-        with self._lock:
+        try:
+            goals = self.hand.goal_ticks(targets)
+            self._refuse_if_held(goals)
+        except GoalRejectedError:
+            self.stats.goals_rejected += 1
+            raise
+        if not self._lock.acquire(blocking=False):
+            with self._pending_lock:
+                self._pending.update(goals)  # newest wins, per servo
+            return goals
+        try:
             try:
-                goals = self.hand.goal_ticks(targets)
-                if not self.active or not self.torque_on:
-                    raise GoalRejectedError("torque is off: enable it (torque_enable) first")
-                if not self._servo_connected:
-                    raise GoalRejectedError("the servo bus is disconnected; waiting for it")
-                lost_groups = {self._groups[i] for i, n in self._names.items()
-                               if n in self.stats.lost_servos}
-                held = sorted({self._groups[i] for i in goals} & lost_groups)
-                if held:
-                    lost = ", ".join(sorted(self.stats.lost_servos))
-                    raise GoalRejectedError(
-                        f"no feedback from {lost}: the {'/'.join(held)} group is held")
+                self._refuse_if_held(goals)  # again, under the lock
             except GoalRejectedError:
                 self.stats.goals_rejected += 1
                 raise
             self._goals.update(goals)
             self._write_goals(goals)
             return goals
+        finally:
+            self._lock.release()
+
+    def _refuse_if_held(self, goals: Mapping[int, int]) -> None:
+        """GoalRejectedError if these goals may not be written now (torque, bus, lost group)."""
+        if not self.active or not self.torque_on:
+            raise GoalRejectedError("torque is off: enable it (torque_enable) first")
+        if not self._servo_connected:
+            raise GoalRejectedError("the servo bus is disconnected; waiting for it")
+        lost_groups = {self._groups[i] for i, n in self._names.items()
+                       if n in self.stats.lost_servos}
+        held = sorted({self._groups[i] for i in goals} & lost_groups)
+        if held:
+            lost = ", ".join(sorted(self.stats.lost_servos))
+            raise GoalRejectedError(f"no feedback from {lost}: the {'/'.join(held)} group is held")
+
+    def _write_pending(self) -> None:
+        """Write the goals handed over during the read (under the servo lock)."""
+        with self._pending_lock:
+            pending, self._pending = self._pending, {}
+        if not pending:
+            return
+        try:
+            self._refuse_if_held(pending)
+        except GoalRejectedError as exc:
+            self.stats.goals_rejected += 1
+            self.stats.last_error = f"goals refused after the read: {exc}"
+            return
+        self._goals.update(pending)
+        try:
+            self._write_goals(pending)
+        except GoalRejectedError as exc:  # the bus went away: _lost_bus has run
+            self.stats.last_error = str(exc)
+
+    def _drop_pending(self) -> None:
+        with self._pending_lock:
+            self._pending = {}
 
     def stop(self) -> bool:
         """Stop all motion now: every goal becomes the last measured position.
@@ -301,6 +344,7 @@ class HandIO:
         the torque is off; a reconnect holds the re-read positions anyway).  Never raises.
         """
         with self._lock:
+            self._drop_pending()  # a stop supersedes every goal not yet written
             hold = self._hold(self._present_ticks())
             self._goals.update(hold)
             if not (self.active and self.torque_on and self._servo_connected):
@@ -361,6 +405,10 @@ class HandIO:
                 else:
                     self._update_readings(states)
                     self._check_feedback()
+            if self._servo_connected:
+                self._write_pending()
+            else:
+                self._drop_pending()
             return ServoCycle(
                 joints=tuple(self._readings[i] for i in self.hand.ids if i in self._readings),
                 servo_connected=self._servo_connected,
@@ -439,6 +487,7 @@ class HandIO:
         if self._servo_connected:
             self.stats.servo_disconnects += 1
         self._servo_connected = False
+        self._drop_pending()  # nothing from before the outage is written after it
         self.stats.last_error = f"servo bus: {exc}"
         # What was read before the loss is no longer fresh: it must not be published as if
         # it had been read this cycle (joint_states, palm/state) while the port is gone.
