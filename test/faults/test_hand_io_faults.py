@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -89,7 +90,10 @@ def test_holds_are_clamped_into_the_configured_limits(rig: tuple[HardwareSim, Ha
     cycles(io)
     mark = time.monotonic()
     assert io.stop() is True  # no ValueError from the bus: the hold is the limit itself
-    goals = [g for g in sim.command("servo_goal_log", since=mark) if g[1] == 1]
+    goals: list[Any] = []
+    while not goals and time.monotonic() < mark + 2.0:  # the simulator logs what it has read
+        time.sleep(0.02)
+        goals = [g for g in sim.command("servo_goal_log", since=mark) if g[1] == 1]
     assert goals and goals[-1][2] == limit
     assert sim.command("servo_limit_violations")["count"] == 0
 

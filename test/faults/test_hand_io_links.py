@@ -20,6 +20,12 @@ from .stackctl import INITIAL, configured_hand
 from .test_hand_io_faults import rig  # noqa: F401 - the fixture
 
 
+def _goals_of(sim: HardwareSim, servo_id: int, since: float, settle_s: float = 0.3) -> list[int]:
+    """The goals the simulated servo received since ``since``, after its bytes have landed."""
+    time.sleep(settle_s)  # the simulator logs what it has read off the pty by now
+    return [int(g[2]) for g in sim.command("servo_goal_log", since=since) if int(g[1]) == servo_id]
+
+
 def _while_held(lock: Any, call: Callable[[], Any]) -> Any:
     """Run ``call`` in this thread while another thread holds ``lock``; fail if it blocks."""
     held, release = threading.Event(), threading.Event()
@@ -112,10 +118,9 @@ def test_a_goal_during_the_servo_read_is_written_as_the_read_ends(
     # the cycle holds the servo lock: the call returns at once, nothing is written yet
     goals = _while_held(io._lock, lambda: io.set_targets({"finger_2": target}))
     assert set(goals) == {5}
-    assert not [g for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 5]
+    assert _goals_of(sim, 5, mark, 0.05) == []
     io.read_servos(time.monotonic())  # the read ends: the handed-over goal goes out
-    written = [g for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 5]
-    assert [int(g[2]) for g in written] == [goals[5]]
+    assert _goals_of(sim, 5, mark) == [goals[5]]
 
 
 def test_a_stop_drops_a_handed_over_goal(rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
@@ -127,7 +132,7 @@ def test_a_stop_drops_a_handed_over_goal(rig: tuple[HardwareSim, HandIO]) -> Non
     assert io.stop()
     io.read_servos(time.monotonic())
     io.read_servos(time.monotonic())
-    written = {int(g[2]) for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 6}
+    written = set(_goals_of(sim, 6, mark))
     assert goals[6] not in written, "the stop's hold was followed by the dropped goal"
     assert written, "the stop's hold was written"
 
@@ -141,5 +146,18 @@ def test_a_handed_over_goal_is_checked_again_when_written(
     mark = time.monotonic()
     rejected = io.stats.goals_rejected
     io.read_servos(time.monotonic())
-    assert not [g for g in sim.command("servo_goal_log", since=mark) if int(g[1]) == 4]
+    assert _goals_of(sim, 4, mark) == []
     assert io.stats.goals_rejected == rejected + 1
+
+
+def test_a_handed_over_goal_never_lands_after_a_newer_one(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    """Handed over after the cycle's last flush, then a newer direct goal: one write, newest."""
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    mark = time.monotonic()
+    older = _while_held(io._lock, lambda: io.set_targets({"finger_2": present["finger_2"] + 0.1}))
+    newer = io.set_targets({"finger_2": present["finger_2"] + 0.05})  # lock free: written now
+    io.read_servos(time.monotonic())  # nothing left to flush
+    written = _goals_of(sim, 5, mark)
+    assert written == [newer[5]], f"older {older[5]}, newer {newer[5]}, written {written}"

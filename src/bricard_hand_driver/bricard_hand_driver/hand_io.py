@@ -296,8 +296,11 @@ class HandIO:
             except GoalRejectedError:
                 self.stats.goals_rejected += 1
                 raise
-            self._goals.update(goals)
-            self._write_goals(goals)
+            # Goals handed over just after the cycle's last flush go out with these (older
+            # ones first in spirit: a newer goal for the same servo wins), never after them.
+            merged = {**self._take_pending(), **goals}
+            self._goals.update(merged)
+            self._write_goals(merged)
             return goals
         finally:
             self._lock.release()
@@ -315,17 +318,24 @@ class HandIO:
             lost = ", ".join(sorted(self.stats.lost_servos))
             raise GoalRejectedError(f"no feedback from {lost}: the {'/'.join(held)} group is held")
 
-    def _write_pending(self) -> None:
-        """Write the goals handed over during the read (under the servo lock)."""
+    def _take_pending(self) -> dict[int, int]:
+        """The goals handed over during the read, if they may still be written (servo lock)."""
         with self._pending_lock:
             pending, self._pending = self._pending, {}
         if not pending:
-            return
+            return {}
         try:
             self._refuse_if_held(pending)
         except GoalRejectedError as exc:
             self.stats.goals_rejected += 1
             self.stats.last_error = f"goals refused after the read: {exc}"
+            return {}
+        return pending
+
+    def _write_pending(self) -> None:
+        """Write the goals handed over during the read (under the servo lock)."""
+        pending = self._take_pending()
+        if not pending:
             return
         self._goals.update(pending)
         try:
