@@ -44,8 +44,8 @@ os.environ.setdefault("BRICARD_WS", str(ROOT))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -275,13 +275,8 @@ class GraspSession:
         return wait_for(lambda: future.result() if future.done() else None, 10, "reply")
 
     def set_params(self, **values: Any) -> None:
-        params = []
-        for name, value in values.items():
-            if isinstance(value, str):
-                pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-            else:
-                pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-            params.append(Parameter(name=name, value=pv))
+        params = [Parameter(name, value=v if isinstance(v, str) else float(v)).to_parameter_msg()
+                  for name, v in values.items()]
         reply = self._call(self.param_srv, SetParameters.Request(parameters=params))
         refused = [r.reason for r in reply.results if not r.successful]
         if refused:

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
@@ -223,11 +223,7 @@ def test_08_start_only_parameters_refuse_a_run_time_change(
     """A parameter read only at start says so, rather than 'set' and nothing changes."""
     client = hand.node.create_client(SetParameters, f"{NAMESPACE}/{node_name}/set_parameters")
     try:
-        param = Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE if isinstance(value, float)
-            else ParameterType.PARAMETER_STRING,
-            double_value=value if isinstance(value, float) else 0.0,
-            string_value=value if isinstance(value, str) else ""))
+        param = Parameter(name, value=value).to_parameter_msg()
         reply = _call(client, SetParameters.Request(parameters=[param]))
         assert not reply.results[0].successful
         assert "read-only" in reply.results[0].reason

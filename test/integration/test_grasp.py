@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -53,13 +53,8 @@ class Stack:
                         f"grasp/state in {sorted(wanted)} (now {self.state!r})")
 
     def set_params(self, **values: Any) -> Any:
-        params = []
-        for name, value in values.items():
-            if isinstance(value, str):
-                pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-            else:
-                pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-            params.append(Parameter(name=name, value=pv))
+        params = [Parameter(name, value=v if isinstance(v, str) else float(v)).to_parameter_msg()
+                  for name, v in values.items()]
         assert self.param_client.wait_for_service(timeout_sec=10)
         future = self.param_client.call_async(SetParameters.Request(parameters=params))
         return wait_for(lambda: future.result() if future.done() else None, 10, "set_parameters")

@@ -125,21 +125,18 @@ class Scenario:
                           time.monotonic() - start)
 
     def set_grasp_parameters(self, tick: Callable[[], None]) -> StepResult:
-        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
 
         self.step_name = "parameters"
         start = time.monotonic()
         values = {
-            "palm_mode": ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                        string_value=self.args.palm_mode),
-            "object_size": ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                          double_value=get_object(self.args.object).size_m),
-            "target_force": ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                           double_value=self.args.target_force),
+            "palm_mode": self.args.palm_mode,
+            "object_size": float(get_object(self.args.object).size_m),
+            "target_force": float(self.args.target_force),
         }
         request = SetParameters.Request(
-            parameters=[Parameter(name=k, value=v) for k, v in values.items()]
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
         )
         if not self.params.wait_for_service(timeout_sec=10):
             return StepResult("parameters", False, "grasp_controller not found", 10.0)

@@ -37,7 +37,7 @@ from bricard_hand_msgs_py.runtime import run_node
 from .errors import HandError
 from .feetech.control_table import error_names
 from .hand_config import GoalRejectedError, HandConfig
-from .hand_io import HandIO, HandIOSettings, ServoCycle
+from .hand_io import HandIO, HandIOSettings
 from .palm_state import PalmEstimator
 from .sensor.calibration import CalibrationConfig
 from .sensor_params import sensor_params
@@ -92,7 +92,6 @@ class DriverNode(LifecycleNode):
         self._cmd_group = MutuallyExclusiveCallbackGroup()
         self._threads: list[threading.Thread] = []
         self._cycle_stop = threading.Event()
-        self._last_cycle: ServoCycle | None = None
         self._cycle_times: list[float] = []
         self._frames = [f"{self.p['frame_prefix']}{n}_tip" for n in names.FINGER_SERVOS]
 
@@ -239,7 +238,6 @@ class DriverNode(LifecycleNode):
         # between the read and the publish must not make what it read look newer than it is.
         stamp = self.get_clock().now().to_msg()
         result = io.read_servos(now)
-        self._last_cycle = result
         self._cycle_times.append(now)
         if len(self._cycle_times) > 400:
             del self._cycle_times[:200]
@@ -281,13 +279,12 @@ class DriverNode(LifecycleNode):
                     wait = min(max(last_publish + min_interval - time.monotonic(), 0.0), wait)
                 io.wait_sensor(wait)
                 now = time.monotonic()
-                stamp = self.get_clock().now().to_msg()  # the samples' arrival
                 result = io.poll_sensor(now)
                 if result.stale:
                     pending = None
                     continue
-                if result.samples:
-                    pending = (result.samples[-1].forces_n, stamp)
+                if result.samples:  # stamped with their arrival
+                    pending = (result.samples[-1].forces_n, self.get_clock().now().to_msg())
                 if pending is None or now - last_publish < min_interval:
                     continue
                 last_publish = now
