@@ -161,3 +161,33 @@ def test_a_handed_over_goal_never_lands_after_a_newer_one(
     io.read_servos(time.monotonic())  # nothing left to flush
     written = _goals_of(sim, 5, mark)
     assert written == [newer[5]], f"older {older[5]}, newer {newer[5]}, written {written}"
+
+
+def test_a_lost_group_drops_only_its_own_handed_over_goals(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    held = threading.Event()
+    release = threading.Event()
+
+    def holder() -> None:
+        with io._lock:
+            held.set()
+            release.wait(5.0)
+
+    thread = threading.Thread(target=holder, daemon=True)
+    thread.start()
+    assert held.wait(5.0)
+    palm = io.set_targets({"palm_1": present["palm_1"] + 0.05})  # both handed over
+    io.set_targets({"finger_1": present["finger_1"] + 0.05})
+    release.set()
+    thread.join(5.0)
+    io.stats.lost_servos.add("finger_3")  # the finger group loses feedback before the write
+    mark = time.monotonic()
+    io._lock.acquire()
+    try:
+        io._write_pending()
+    finally:
+        io._lock.release()
+    assert _goals_of(sim, 1, mark) == [palm[1]], "the palm goal must still be written"
+    assert _goals_of(sim, 4, mark, 0.0) == []

@@ -324,13 +324,24 @@ class HandIO:
             pending, self._pending = self._pending, {}
         if not pending:
             return {}
+        # Each servo group on its own: goals of a group held by a lost servo are dropped,
+        # the other group's are still written (they were accepted from separate commands).
+        lost_groups = {self._groups[i] for i, n in self._names.items()
+                       if n in self.stats.lost_servos}
+        writable = {i: t for i, t in pending.items() if self._groups[i] not in lost_groups}
+        if len(writable) < len(pending):
+            self.stats.goals_rejected += 1
+            lost = ", ".join(sorted(self.stats.lost_servos))
+            self.stats.last_error = f"goals refused after the read: no feedback from {lost}"
+        if not writable:
+            return {}
         try:
-            self._refuse_if_held(pending)
+            self._refuse_if_held(writable)  # torque off or the bus gone meanwhile
         except GoalRejectedError as exc:
             self.stats.goals_rejected += 1
             self.stats.last_error = f"goals refused after the read: {exc}"
             return {}
-        return pending
+        return writable
 
     def _write_pending(self) -> None:
         """Write the goals handed over during the read (under the servo lock)."""
