@@ -6,12 +6,15 @@ each object (palm ``auto`` from its size) through the public services and parame
 it, and releases it.  Everything is measured on the simulator's own clock (the monotonic
 clock of its loop, shared with this process):
 
-- **contact -> reaction**: per finger, from the first moment the *simulated* fingertip force
-  reaches ``contact_threshold`` (``world_force_log``: every force change the physics hands to
-  the sensor board) to the first goal for that finger's servo on the bus that stops or
-  reverses its closing ramp (``servo_goal_log``: every goal with its arrival time).  The
-  chain in between: the board's next 500 Hz sample, the driver's 200 Hz cycle, its
-  low-pass, DDS, the grasp machine, DDS, the driver's bus write;
+- **contact -> reaction**: per finger, from the moment the *simulated* fingertip force
+  reaches ``contact_threshold`` to stay (``world_force_log``: every force change the physics
+  hands to the sensor board; a damping spike shorter than a 500 Hz board sample does not
+  count, ``Trial.crossing``; the figure from the first touch of any length is printed too)
+  to the first goal for that finger's servo on the bus that stops or reverses its closing
+  ramp (``servo_goal_log``: every goal with its arrival time; 0 ms if the noisy reading
+  crossed first and the ramp was already pulled back).  The chain in between: the board's
+  next 500 Hz sample, the driver's sensor thread, the grasp machine, the driver's bus write,
+  and with ``--layouts separate`` two DDS deliveries between processes;
 - **time to hold**: the grasp request to ``holding`` on ``grasp/state``;
 - **overshoot**: the largest simulated fingertip force until the release, over the target;
 - **steady error**: the time-weighted mean simulated force over the last 0.5 s of the
@@ -20,7 +23,11 @@ clock of its loop, shared with this process):
 The bars (contact->reaction p99 <= 10 ms, overshoot <= 15 %, steady error <= 10 %) are
 printed next to the figures; nothing here passes or fails on time.
 
+Both layouts run one after the other (``--layouts composed,separate``: ``hand_node``, the
+three nodes in one process, and the three executables), printed side by side.
+
     .venv/bin/python bench/grasp.py [--objects sphere_80,plush_toy,...] [--repeat 2]
+        [--layouts composed,separate] [--breakdown] [--force-rate 250]
 """
 
 from __future__ import annotations
@@ -54,10 +61,11 @@ from bricard_hand_driver.grasp import GraspParams  # noqa: E402
 from bricard_hand_driver.sim.core import send_control  # noqa: E402
 from bricard_hand_driver.sim.objects import get_object  # noqa: E402
 from bricard_hand_driver.stack import (  # noqa: E402
+    LAYOUTS,
     Process,
     isolate_ros_domain,
     ros_client_node,
-    start_node,
+    start_hand,
     start_sim,
     wait_for,
 )
@@ -67,6 +75,11 @@ FINGER_IDS = (4, 5, 6)
 DEFAULT_OBJECTS = ("sphere_80", "plush_toy", "apple", "sphere_40", "mouse", "plate",
                    "cylinder", "orange")
 END_STATES = {"holding", "empty", "lost", "fault", "idle"}
+#: A crossing counts once the simulated force stays over the threshold this long: one sample
+#: period of the 500 Hz fingertip board (Trial.crossing).
+SUSTAIN_S = 0.002
+#: How long before the simulated crossing a pull-back still counts as the reaction to it.
+LOOKBACK_S = 0.010
 BARS = {"contact_reaction_ms_p99": 10.0, "overshoot_pct": 15.0, "steady_error_pct": 10.0}
 
 
@@ -107,16 +120,37 @@ class Trial:
         t = self.first("holding")
         return None if t is None else t - self.t_request
 
-    def crossing(self, finger: int) -> float | None:
+    def first_touch(self, finger: int) -> float | None:
         """When the simulated tip force of ``finger`` first reached the contact threshold."""
         return next((e[0] for e in self.forces if e[1 + finger] >= self.threshold_n), None)
 
+    def crossing(self, finger: int) -> float | None:
+        """When the simulated tip force reached the contact threshold to stay for at least a
+        board sample period (``SUSTAIN_S``).
+
+        A finger that meets the object while moving pushes a short damping spike (~1 ms)
+        over the threshold and falls back under it as it slows: no 500 Hz sensor is sure to
+        see that, so it is not where a reaction can start (``first_touch`` keeps it).
+        """
+        start = None
+        for e in self.forces:  # each entry holds until the next one
+            if e[1 + finger] >= self.threshold_n:
+                start = e[0] if start is None else start
+            elif start is not None:
+                if e[0] - start >= SUSTAIN_S:
+                    return start
+                start = None
+        return start
+
     def reaction(self, finger: int) -> float | None:
-        """The first goal after the crossing that pulls the closing ramp back.
+        """The first goal that pulls the closing ramp back, from ``LOOKBACK_S`` before the
+        crossing on.
 
         On the first sample over the threshold the machine sets the goal to the finger's
         present angle, which a moving servo trails: the goal drops below the highest one
-        sent so far.  (A ramp step can repeat a tick, so an equal goal does not count.)
+        sent so far.  (A ramp step can repeat a tick, so an equal goal does not count.)  The
+        calibrated reading is noisy and can cross a little before the simulated force does:
+        a pull-back in the look-back window is that reaction (0 ms), not a later goal.
         """
         t_cross = self.crossing(finger)
         if t_cross is None:
@@ -125,17 +159,20 @@ class Trial:
         for t, sid, ticks in self.goals:
             if int(sid) != FINGER_IDS[finger]:
                 continue
-            if t > t_cross and highest is not None and ticks < highest:
+            if t > t_cross - LOOKBACK_S and highest is not None and ticks < highest:
                 return t
             highest = ticks if highest is None else max(highest, ticks)
         return None
 
-    def contact_reaction_ms(self) -> list[float]:
+    def contact_reaction_ms(self, crossing: str = "sustained") -> list[float]:
+        """Per finger, crossing -> reaction [ms] (0 for a reaction that came first); with
+        ``crossing="first_touch"`` from the first touch of any length instead."""
         out = []
         for i in range(3):
-            t_cross, t_react = self.crossing(i), self.reaction(i)
+            t_cross = self.crossing(i) if crossing == "sustained" else self.first_touch(i)
+            t_react = self.reaction(i)
             if t_cross is not None and t_react is not None:
-                out.append(1000.0 * (t_react - t_cross))
+                out.append(max(0.0, 1000.0 * (t_react - t_cross)))
         return out
 
     def stages_ms(self, finger: int) -> tuple[float, float, float, float] | None:
@@ -196,18 +233,12 @@ class GraspSession:
     """The whole stack on the simulator, driven through the public interface only."""
 
     def __init__(self, tmp: Path, seed: int = 0, breakdown: bool = False,
-                 force_rate: float | None = None) -> None:
+                 force_rate: float | None = None, layout: str = "composed") -> None:
         self.tmp = tmp
         self.sim, self.ports = start_sim(tmp, "--record", "--seed", str(seed))
-        params: dict[str, Any] = {"servo_port": self.ports["servo_port"],
-                                  "sensor_port": self.ports["sensor_port"]}
-        if force_rate is not None:
-            params["force_rate"] = force_rate
-        self.procs: list[Process] = [
-            start_node(tmp, "bricard_hand_driver", "driver_node", params),
-            start_node(tmp, "bricard_hand_kinematics", "kinematics_node"),
-            start_node(tmp, "bricard_hand_driver", "grasp_node"),
-        ]
+        params = {} if force_rate is None else {"force_rate": force_rate}
+        self.procs: list[Process] = start_hand(tmp, self.ports, layout, params)
+        self.grasp_proc = self.procs[-1]
         self.states: list[tuple[float, str]] = []
         self._node_cm = ros_client_node("bench_grasp")
         self.node = self._node_cm.__enter__()
@@ -263,7 +294,7 @@ class GraspSession:
 
     def grasp_log(self) -> list[str]:
         """The grasp controller's state changes, with their reasons, as it logged them."""
-        text = self.procs[2].log_text()
+        text = self.grasp_proc.log_text()
         return [line.split("grasp state: ", 1)[1] for line in text.splitlines()
                 if "grasp state: " in line]
 
@@ -366,9 +397,9 @@ class GraspSession:
 
 @contextlib.contextmanager
 def session(prefix: str, seed: int = 0, breakdown: bool = False,
-            force_rate: float | None = None) -> Iterator[GraspSession]:
+            force_rate: float | None = None, layout: str = "composed") -> Iterator[GraspSession]:
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp_name:
-        s = GraspSession(Path(tmp_name), seed, breakdown, force_rate)
+        s = GraspSession(Path(tmp_name), seed, breakdown, force_rate, layout)
         try:
             yield s
         finally:
@@ -379,26 +410,51 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", default=",".join(DEFAULT_OBJECTS),
-                        help="comma-separated catalogue names (palm mode auto from the size)")
-    parser.add_argument("--repeat", type=int, default=2, help="grasps per object")
-    parser.add_argument("--target", type=float, default=2.0, help="target_force [N]")
-    parser.add_argument("--hold", type=float, default=1.0, help="seconds held before release")
-    parser.add_argument("--seed", type=int, default=0, help="simulator seed (sensor noise)")
-    parser.add_argument("--breakdown", action="store_true",
-                        help="also subscribe to the forces and servo/targets and split the "
-                        "contact->reaction latency into its stages (adds load)")
-    parser.add_argument("--force-rate", type=float, default=None,
-                        help="the driver's force_rate [Hz] (default: its own, 250)")
-    args = parser.parse_args()
-    isolate_ros_domain()  # before any node starts
-    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
-    for name in objects:
-        get_object(name)  # fail early on a typo
+@dataclass
+class Summary:
+    """The figures of one layout's trials."""
+
+    layout: str
+    trials: list[Trial]
+
+    @property
+    def held(self) -> list[Trial]:
+        return [t for t in self.trials if t.first("holding") is not None]
+
+    @property
+    def latencies(self) -> list[float]:
+        return [x for t in self.trials for x in t.contact_reaction_ms()]
+
+    def figures(self) -> dict[str, float]:
+        lat, held = self.latencies, self.held
+        touch = [x for t in self.trials for x in t.contact_reaction_ms("first_touch")]
+        return {
+            "contact_reaction_ms_p50": percentile(lat, 50),
+            "contact_reaction_ms_p99": percentile(lat, 99),
+            "contact_reaction_ms_max": max(lat, default=math.nan),
+            "first_touch_reaction_ms_p50": percentile(touch, 50),
+            "first_touch_reaction_ms_p99": percentile(touch, 99),
+            "overshoot_pct_max": max((t.overshoot_pct() for t in held), default=math.nan),
+            "steady_error_pct_max": max((t.steady_error_pct() for t in held), default=math.nan),
+            "time_to_hold_s_median": statistics.median([t.time_to_hold() for t in held])
+            if held else math.nan,
+        }
+
+    def line(self) -> str:
+        f = self.figures()
+        return (f"contact_reaction_ms_p50={f['contact_reaction_ms_p50']:.1f} "
+                f"contact_reaction_ms_p99={f['contact_reaction_ms_p99']:.1f} "
+                f"overshoot_pct_max={f['overshoot_pct_max']:.1f} "
+                f"steady_error_pct_max={f['steady_error_pct_max']:.1f} "
+                f"time_to_hold_s_median={f['time_to_hold_s_median']:.2f}")
+
+
+def run_layout(layout: str, objects: Sequence[str], args: argparse.Namespace) -> Summary:
+    """Every object ``args.repeat`` times on a fresh stack of ``layout``; prints as it goes."""
+    print(f"== layout {layout}", flush=True)
     trials: list[Trial] = []
-    with session("bench-grasp-", args.seed, args.breakdown, args.force_rate) as s:
+    with session(f"bench-grasp-{layout}-", args.seed, args.breakdown, args.force_rate,
+                 layout) as s:
         for rep in range(args.repeat):
             for name in objects:
                 trial = s.grasp(name, target_n=args.target, hold_s=args.hold)
@@ -412,33 +468,41 @@ def main() -> int:
                 if trial.steady_error_pct() > BARS["steady_error_pct"] or trial.overshoot_pct() > \
                         BARS["overshoot_pct"] or trial.first("holding") is None:
                     print("      grasp_controller: " + " | ".join(trial.reasons), flush=True)
+    summary = Summary(layout, trials)
+    print_layout(summary, objects, args.breakdown)
+    return summary
+
+
+def print_layout(summary: Summary, objects: Sequence[str], breakdown: bool) -> None:
+    trials = summary.trials
     print()
     print(f"{'object':<14} {'held':>5} {'t_hold_s':>9} {'overshoot_%':>12} "
           f"{'steady_err_%':>13} {'reaction_ms_p50':>16} {'reaction_ms_max':>16}")
-    all_lat: list[float] = []
     for name in objects:
         mine = [t for t in trials if t.obj == name]
         held = [t for t in mine if t.first("holding") is not None]
         lat = [x for t in mine for x in t.contact_reaction_ms()]
-        all_lat += lat
         hold_times = [t.time_to_hold() for t in held]
         print(f"{name:<14} {len(held):>2}/{len(mine):<2} "
               f"{_fmt(statistics.median(hold_times) if hold_times else None):>9} "
               f"{_fmt(max((t.overshoot_pct() for t in held), default=None), '.1f'):>12} "
               f"{_fmt(max((t.steady_error_pct() for t in held), default=None), '.1f'):>13} "
               f"{_fmt(percentile(lat, 50), '.1f'):>16} {_fmt(max(lat, default=None), '.1f'):>16}")
-    held = [t for t in trials if t.first("holding") is not None]
     missed = [f"{t.obj}: {t.final_state}" for t in trials if t.first("holding") is None]
-    p50, p99 = percentile(all_lat, 50), percentile(all_lat, 99)
-    overshoot = max((t.overshoot_pct() for t in held), default=math.nan)
-    steady = max((t.steady_error_pct() for t in held), default=math.nan)
-    hold_median = statistics.median([t.time_to_hold() for t in held]) if held else math.nan
+    f = summary.figures()
     print()
-    print(f"grasps held: {len(held)}/{len(trials)}" + (f" (not held: {missed})" if missed else ""))
-    print(f"contact->reaction over {len(all_lat)} finger contacts: p50 {p50:.1f} ms, "
-          f"p99 {p99:.1f} ms, max {max(all_lat, default=math.nan):.1f} ms")
-    if args.breakdown:
-        stages = [st for t in trials for i in range(3) if (st := t.stages_ms(i)) is not None]
+    print(f"[{summary.layout}] grasps held: {len(summary.held)}/{len(trials)}"
+          + (f" (not held: {missed})" if missed else ""))
+    print(f"[{summary.layout}] contact->reaction over {len(summary.latencies)} finger contacts: "
+          f"p50 {f['contact_reaction_ms_p50']:.1f} ms, p99 {f['contact_reaction_ms_p99']:.1f} ms, "
+          f"max {f['contact_reaction_ms_max']:.1f} ms")
+    print(f"[{summary.layout}]   from the first touch of any length (with the sub-sample damping "
+          f"spikes): p50 {f['first_touch_reaction_ms_p50']:.1f} ms, "
+          f"p99 {f['first_touch_reaction_ms_p99']:.1f} ms")
+    stages = [st for t in trials for i in range(3) if (st := t.stages_ms(i)) is not None]
+    if breakdown and not stages:
+        print("  stages: none to split (composed: the finger goals do not cross servo/targets)")
+    elif breakdown:
         labels = ("crossing -> driver's force message", "-> arrival (grasp node side)",
                   "-> pulled-back target arrives (driver side)", "-> goal on the bus")
         print(f"  stages over {len(stages)} contacts (p50 / p90 / max ms):")
@@ -446,14 +510,66 @@ def main() -> int:
             col = [st[k] for st in stages]
             print(f"    {label:<46} {percentile(col, 50):6.1f} {percentile(col, 90):6.1f} "
                   f"{max(col, default=math.nan):6.1f}")
-    for key, value in (("contact_reaction_ms_p99", p99), ("overshoot_pct", overshoot),
-                       ("steady_error_pct", steady)):
+    print(f"bench grasp [{summary.layout}]: {summary.line()}", flush=True)
+
+
+def print_comparison(summaries: Sequence[Summary]) -> None:
+    """The layouts side by side (same objects, same machine, one run), with their ratio."""
+    keys = ("contact_reaction_ms_p50", "contact_reaction_ms_p99", "contact_reaction_ms_max",
+            "first_touch_reaction_ms_p50", "first_touch_reaction_ms_p99", "overshoot_pct_max",
+            "steady_error_pct_max", "time_to_hold_s_median")
+    figures = [s.figures() for s in summaries]
+    print()
+    header = "".join(f"{s.layout:>12}" for s in summaries)
+    ratio = len(summaries) == 2
+    print(f"{'figure':<30}{header}" + (f"{'ratio':>9}" if ratio else ""))
+    for key in keys:
+        row = "".join(f"{f[key]:>12.2f}" for f in figures)
+        if ratio:
+            a, b = figures[0][key], figures[1][key]
+            row += f"{a / b:>9.2f}" if b else f"{'-':>9}"
+        print(f"{key:<30}{row}")
+    held = "".join(f"{f'{len(s.held)}/{len(s.trials)}':>12}" for s in summaries)
+    print(f"{'held':<30}{held}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", default=",".join(DEFAULT_OBJECTS),
+                        help="comma-separated catalogue names (palm mode auto from the size)")
+    parser.add_argument("--repeat", type=int, default=2, help="grasps per object")
+    parser.add_argument("--target", type=float, default=2.0, help="target_force [N]")
+    parser.add_argument("--hold", type=float, default=1.0, help="seconds held before release")
+    parser.add_argument("--seed", type=int, default=0, help="simulator seed (sensor noise)")
+    parser.add_argument("--layouts", default="composed,separate",
+                        help=f"comma-separated, run one after the other: {', '.join(LAYOUTS)}; "
+                        "the last line is the first one's")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also subscribe to the forces and servo/targets and split the "
+                        "contact->reaction latency into its stages (adds load)")
+    parser.add_argument("--force-rate", type=float, default=None,
+                        help="the driver's force_rate [Hz] (default: its own, 250)")
+    args = parser.parse_args()
+    layouts = [x.strip() for x in args.layouts.split(",") if x.strip()]
+    for layout in layouts:
+        if layout not in LAYOUTS:
+            parser.error(f"unknown layout {layout!r}: one of {', '.join(LAYOUTS)}")
+    isolate_ros_domain()  # before any node starts
+    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    for name in objects:
+        get_object(name)  # fail early on a typo
+    summaries = [run_layout(layout, objects, args) for layout in layouts]
+    if len(summaries) > 1:
+        print_comparison(summaries)
+    first = summaries[0]
+    print()
+    for key, value in (("contact_reaction_ms_p99", first.figures()["contact_reaction_ms_p99"]),
+                       ("overshoot_pct", first.figures()["overshoot_pct_max"]),
+                       ("steady_error_pct", first.figures()["steady_error_pct_max"])):
         bar = BARS[key]
         verdict = "within" if value <= bar else "OVER"
-        print(f"  bar {key} <= {bar:g}: {value:.1f} ({verdict})")
-    print(f"bench grasp: contact_reaction_ms_p50={p50:.1f} contact_reaction_ms_p99={p99:.1f} "
-          f"overshoot_pct_max={overshoot:.1f} steady_error_pct_max={steady:.1f} "
-          f"time_to_hold_s_median={hold_median:.2f}")
+        print(f"  bar {key} <= {bar:g} ({first.layout}): {value:.1f} ({verdict})")
+    print(f"bench grasp: {first.line()} layout={first.layout}")
     return 0
 
 

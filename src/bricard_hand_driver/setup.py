@@ -29,6 +29,7 @@ setup(
             "hardware_sim = bricard_hand_driver.sim.hardware_sim:main",
             "driver_node = bricard_hand_driver.driver_node:main",
             "grasp_node = bricard_hand_driver.grasp_node:main",
+            "hand_node = bricard_hand_driver.hand_node:main",
             "demo = bricard_hand_driver.demo:main",
             "plot_recording = bricard_hand_driver.recording:main",
             "calibrate_fsr = bricard_hand_driver.sensor.calibrate:main",

@@ -1,5 +1,7 @@
 """End-to-end grasps: driver, kinematics and grasp controller from install/, on hardware_sim.
 
+Every test runs on both layouts: ``composed`` (``hand_node``, the three nodes in one process,
+the grasp controller attached to the driver) and ``separate`` (the three executables).
 Objects are placed, removed and made to slip through the simulator's control socket; the
 test talks to the hand only through the public services, topics and parameters.
 """
@@ -22,7 +24,7 @@ from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.sim.objects import get_object
 from bricard_hand_msgs_py import names, qos
 
-from .harness import Process, ros_test_node, start_node, start_sim, wait_for
+from .harness import LAYOUTS, Process, ros_test_node, start_hand, start_sim, wait_for
 
 TARGET = 2.0
 FINGER_IDS = (4, 5, 6)
@@ -30,6 +32,7 @@ FINGER_IDS = (4, 5, 6)
 
 @dataclass
 class Stack:
+    layout: str
     ports: dict[str, Any]
     procs: list[Process]
     node: Any
@@ -70,18 +73,15 @@ class Stack:
             self.wait_state({"idle"}, 5)
 
 
-@pytest.fixture(scope="module")
-def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    tmp = tmp_path_factory.mktemp("grasp")
+@pytest.fixture(scope="module", params=LAYOUTS)
+def stack(request: pytest.FixtureRequest,
+          tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    layout = request.param
+    tmp = tmp_path_factory.mktemp(f"grasp-{layout}")
     sim, ports = start_sim(tmp)
-    params = {"servo_port": ports["servo_port"], "sensor_port": ports["sensor_port"]}
-    procs = [
-        start_node(tmp, "bricard_hand_driver", "driver_node", params),
-        start_node(tmp, "bricard_hand_kinematics", "kinematics_node"),
-        start_node(tmp, "bricard_hand_driver", "grasp_node"),
-    ]
+    procs = start_hand(tmp, ports, layout)
     with ros_test_node("test_grasp") as node:
-        s = Stack(ports, procs, node)
+        s = Stack(layout, ports, procs, node)
         node.create_subscription(
             String, names.GRASP_STATE, lambda m: s.states.append((time.monotonic(), m.data)),
             qos.LATCHED,
@@ -95,6 +95,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
         s.grasp = node.create_client(Trigger, names.GRASP)
         s.release = node.create_client(Trigger, names.RELEASE)
         s.grasp_stop = node.create_client(Trigger, names.GRASP_STOP)
+        s.hand_stop = node.create_client(Trigger, names.STOP)
         s.param_client = node.create_client(
             SetParameters, f"{names.GRASP_NODE}/set_parameters"
         )
@@ -242,3 +243,25 @@ def test_changed_target_force_applies_to_the_next_grasp(stack: Stack) -> None:
     finally:
         stack.set_params(target_force=TARGET)
         stack.open_hand()
+
+
+def test_hand_wide_stop_ends_the_grasp_and_no_finger_goal_follows(stack: Stack) -> None:
+    """The driver's ``stop`` while the fingers close: they hold, the grasp sequence ends.
+
+    Composed, the driver stops the attached controller before it writes the hold, so not
+    one finger goal reaches the bus after the reply.  Separate, a goal already on its way
+    over DDS when the stop is announced may still land: 0.1 s of grace.
+    """
+    stack.open_hand()
+    stack.control("object_remove")
+    assert stack.call(stack.grasp).success
+    stack.wait_state({"closing"}, 5)
+    time.sleep(0.1)
+    reply = stack.call(stack.hand_stop)
+    assert reply.success, reply.message
+    mark = time.monotonic() + (0.0 if stack.layout == "composed" else 0.1)
+    time.sleep(0.6)
+    goals = stack.control("servo_goal_log", since=mark)
+    assert [g for g in goals if int(g[1]) in FINGER_IDS] == []
+    assert not any(s["moving"] for s in stack.control("servo_state") if s["id"] in FINGER_IDS)
+    wait_for(lambda: stack.state == "idle", 2, "grasp/state idle after the hand-wide stop")

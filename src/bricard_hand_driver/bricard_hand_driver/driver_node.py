@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
@@ -94,6 +95,11 @@ class DriverNode(LifecycleNode):
         self._cycle_stop = threading.Event()
         self._cycle_times: list[float] = []
         self._frames = [f"{self.p['frame_prefix']}{n}_tip" for n in names.FINGER_SERVOS]
+        # In-process consumers (hand_node's grasp controller, like a ros2_control controller
+        # in the hardware's loop): called on the sensor thread with each fingertip message
+        # right after it is published, and before a hand-wide stop is written.
+        self._force_listeners: list[Callable[[int, WrenchStamped], None]] = []
+        self._stop_listeners: list[Callable[[], None]] = []
 
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
         self._palm_pub = self.create_publisher(JointState, names.PALM_STATE, qos.STATE)
@@ -105,7 +111,7 @@ class DriverNode(LifecycleNode):
             self.create_publisher(WrenchStamped, topic, qos.STATE) for topic in names.FINGER_FORCES
         ]
         self.create_subscription(
-            JointState, names.SERVO_TARGETS, self._on_targets, qos.COMMAND,
+            JointState, names.SERVO_TARGETS, self.apply_targets, qos.COMMAND,
             callback_group=self._cmd_group,
         )
         self.create_service(
@@ -263,11 +269,13 @@ class DriverNode(LifecycleNode):
         """Publish each new fingertip sample as its frame arrives (at most ``force_rate``).
 
         The board streams at 500 Hz; waiting for the 200 Hz bus cycle would add up to a cycle
-        and a servo read (~6 ms) to every contact.  Stale data is never published.
+        and a servo read (~6 ms) to every contact.  In-process listeners get every sample at
+        once (no DDS between them and the board, so no reason to thin it).  Stale data is
+        never published.
         """
         min_interval = 1.0 / self.p["force_rate"]
         last_publish = -float("inf")
-        pending: tuple[tuple[float, ...], Any] | None = None  # newest forces, their stamp
+        pending: list[WrenchStamped] | None = None  # the newest sample, not yet published
         while not self._cycle_stop.is_set():
             io = self.io
             if io is None:
@@ -284,21 +292,40 @@ class DriverNode(LifecycleNode):
                     pending = None
                     continue
                 if result.samples:  # stamped with their arrival
-                    pending = (result.samples[-1].forces_n, self.get_clock().now().to_msg())
+                    stamp = self.get_clock().now().to_msg()
+                    pending = [converters.fingertip_force(force, frame, stamp) for frame, force
+                               in zip(self._frames, result.samples[-1].forces_n, strict=True)]
+                    for listener in self._force_listeners:
+                        for i, msg in enumerate(pending):
+                            listener(i, msg)
                 if pending is None or now - last_publish < min_interval:
                     continue
                 last_publish = now
-                forces, stamp = pending
+                for pub, msg in zip(self._force_pubs, pending, strict=True):
+                    pub.publish(msg)
                 pending = None
-                for pub, frame, force in zip(self._force_pubs, self._frames, forces, strict=True):
-                    pub.publish(converters.fingertip_force(force, frame, stamp))
             except Exception as exc:  # noqa: BLE001 - the stream must survive anything
                 self.get_logger().error(f"sensor stream failed: {exc!r}",
                                         throttle_duration_sec=1.0)
                 self._cycle_stop.wait(0.01)
 
+    # -- in-process consumers ------------------------------------------------------------------
+    def add_force_listener(self, listener: Callable[[int, WrenchStamped], None]) -> None:
+        """Also hand each finger_N/force message to ``listener(i, msg)`` on the sensor thread."""
+        self._force_listeners.append(listener)
+
+    def add_stop_listener(self, listener: Callable[[], None]) -> None:
+        """Call ``listener()`` on a hand-wide stop, before the hold is written."""
+        self._stop_listeners.append(listener)
+
+    @property
+    def is_active(self) -> bool:
+        """Goals can be written (configured and activated)."""
+        return self.io is not None and self.io.active
+
     # -- commands ----------------------------------------------------------------------------
-    def _on_targets(self, msg: JointState) -> None:
+    def apply_targets(self, msg: JointState) -> None:
+        """A servo/targets message (the subscription's callback; thread-safe)."""
         if self.io is None:
             self.get_logger().warning(f"{names.SERVO_TARGETS} ignored: the driver is not active")
             return
@@ -332,6 +359,8 @@ class DriverNode(LifecycleNode):
         if self.io is None:
             response.success, response.message = False, "the driver is not configured"
             return response
+        for listener in self._stop_listeners:  # an in-process controller writes no goal after
+            listener()
         held = self.io.stop()  # never raises: a stop must not take the node down
         self._stop_event_pub.publish(Empty())  # so the grasp controller stops its sequence
         if held:
@@ -419,13 +448,13 @@ class DriverNode(LifecycleNode):
             stat.summary(OK, "streaming")
 
 
+def close_driver(node: DriverNode) -> None:
+    """Stop the bus threads and relax the servos (``relax_on_shutdown``), in any state."""
+    node.on_shutdown(None)  # type: ignore[arg-type]
+
+
 def main(args: list[str] | None = None) -> None:
-    run_node(
-        DriverNode,
-        args,
-        make_executor=SingleThreadedExecutor,
-        close=lambda node: node.on_shutdown(None),  # type: ignore[attr-defined,arg-type]
-    )
+    run_node(DriverNode, args, make_executor=SingleThreadedExecutor, close=close_driver)
 
 
 if __name__ == "__main__":

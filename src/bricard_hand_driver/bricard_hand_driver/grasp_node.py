@@ -22,7 +22,8 @@ import copy
 import math
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
@@ -40,6 +41,9 @@ from bricard_hand_msgs_py.runtime import run_node
 from .grasp import FingerInput, GraspController, GraspInputs, GraspParams
 from .grasp.machine import ACTIVE_STATES
 from .grasp.params import PARAM_SPECS
+
+if TYPE_CHECKING:
+    from .driver_node import DriverNode
 
 #: ROS parameter names of the grasp fields the issue and README name; others keep their field
 #: name (units in the descriptors).
@@ -125,6 +129,10 @@ class GraspNode(Node):
         self._state = ""
 
         self._targets_pub = self.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
+        # Where finger goals go and whether anyone takes them: the topic, or a driver in this
+        # process (attach_to_driver).
+        self._send_targets: Callable[[JointState], None] = self._targets_pub.publish
+        self._targets_unready: Callable[[], str | None] = self._no_target_subscriber
         self._mode_pub = self.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
         self._state_pub = self.create_publisher(String, names.GRASP_STATE, qos.LATCHED)
         # The readings are taken newest-only (the public STATE profile with a history of one):
@@ -134,23 +142,51 @@ class GraspNode(Node):
         # for, so a skipped cycle costs nothing.
         latest = copy.copy(qos.STATE)
         latest.depth = 1
-        for i, topic in enumerate(names.FINGER_FORCES):
+        self._force_subs = [
             self.create_subscription(
                 WrenchStamped, topic, lambda m, i=i: self._on_force(i, m), latest
             )
+            for i, topic in enumerate(names.FINGER_FORCES)
+        ]
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, latest)
         self._palm_height: float | None = None  # palm/state L3 [m]: preshaping waits for it
         self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, latest)
         self.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS
         )
-        self.create_subscription(Empty, names.STOP_EVENT, self._on_stop_event, qos.COMMAND)
+        self._stop_event_sub = self.create_subscription(
+            Empty, names.STOP_EVENT, lambda _msg: self._hand_wide_stop(), qos.COMMAND
+        )
         self.create_service(Trigger, names.GRASP, self._on_grasp)
         self.create_service(Trigger, names.RELEASE, self._on_release)
         self.create_service(Trigger, names.GRASP_STOP, self._on_stop)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0 / own["step_rate"], self._step)
         self._publish_state(self.controller.state.value, "started")
+
+    def attach_to_driver(self, driver: DriverNode) -> None:
+        """Share a process with the driver (hand_node): the contact path skips the executor.
+
+        The fingertip forces come straight from the driver's sensor thread (the step that
+        stops a closing ramp runs there, on the sample that crossed the threshold) and the
+        finger goals go straight into the driver's servo/targets handler, with its checks and
+        limits.  A hand-wide stop stops this sequence before the driver writes its hold, so no
+        goal of ours follows it.  Everything else (joint_states, diagnostics, services,
+        parameters, grasp/state) stays on the ROS interface.  The finger goals then no longer
+        appear on servo/targets.
+        """
+        for sub in [*self._force_subs, self._stop_event_sub]:
+            self.destroy_subscription(sub)
+        self._force_subs = []
+        driver.add_force_listener(self._on_force)
+        driver.add_stop_listener(self._hand_wide_stop)
+        self._send_targets = driver.apply_targets
+        self._targets_unready = lambda: None if driver.is_active else "the driver is not active yet"
+
+    def _no_target_subscriber(self) -> str | None:
+        if self._targets_pub.get_subscription_count() > 0:
+            return None
+        return f"no driver is subscribed to {names.SERVO_TARGETS} yet: try again shortly"
 
     # -- parameters ----------------------------------------------------------------------------
     @staticmethod
@@ -271,16 +307,18 @@ class GraspNode(Node):
                 palm_height_m=self._palm_height,
             )
             commands = self.controller.step(inputs, now)
-        goals = [(n, g) for n, g in zip(names.FINGER_SERVOS, commands.finger_goals, strict=True)
-                 if g is not None]
-        if goals:
-            self._targets_pub.publish(
-                converters.joint_state([n for n, _ in goals], [g for _, g in goals])
-            )
-        if commands.palm_mode is not None:
-            self._mode_pub.publish(String(data=commands.palm_mode))
-        if commands.state != self._state:
-            self._publish_state(commands.state, commands.reason)
+            # Sent under the lock: steps run on two threads when attached to the driver (its
+            # sensor thread, this node's executor), and a goal must never overtake a newer one.
+            goals = [(n, g) for n, g in
+                     zip(names.FINGER_SERVOS, commands.finger_goals, strict=True) if g is not None]
+            if goals:
+                self._send_targets(
+                    converters.joint_state([n for n, _ in goals], [g for _, g in goals])
+                )
+            if commands.palm_mode is not None:
+                self._mode_pub.publish(String(data=commands.palm_mode))
+            if commands.state != self._state:
+                self._publish_state(commands.state, commands.reason)
 
     def _publish_state(self, state: str, reason: str | None) -> None:
         self._state = state
@@ -298,9 +336,9 @@ class GraspNode(Node):
     def _on_grasp(self, _req: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         # The preshape goals go out once: published before the driver has discovered this
         # node (right after start-up) they would be lost and the grasp would time out.
-        if self._targets_pub.get_subscription_count() == 0:
-            return self._reply(response, (False, f"no driver is subscribed to "
-                                          f"{names.SERVO_TARGETS} yet: try again shortly"))
+        unready = self._targets_unready()
+        if unready is not None:
+            return self._reply(response, (False, unready))
         with self._lock:
             result = self.controller.request_grasp(time.monotonic(), self.params)
         return self._reply(response, result)
@@ -315,9 +353,11 @@ class GraspNode(Node):
             result = self.controller.request_stop(time.monotonic())
         return self._reply(response, result)
 
-    def _on_stop_event(self, _msg: Empty) -> None:
+    def _hand_wide_stop(self) -> None:
+        """The driver's stop (announced on stop_event, or called by an attached driver before
+        it writes the hold: the lock waits for a step in progress)."""
         with self._lock:
-            ok, message = self.controller.request_stop(time.monotonic())
+            _, message = self.controller.request_stop(time.monotonic())
         self.get_logger().info(f"hand-wide stop: {message}")
         self._step()
 

@@ -145,6 +145,28 @@ def start_node(
     return Process(cmd, tmp / f"{name}.log")
 
 
+#: How the hand's nodes run: ``composed`` is ``hand_node`` (the three nodes in one process,
+#: the grasp controller attached to the driver), ``separate`` the three executables.
+LAYOUTS = ("composed", "separate")
+
+
+def start_hand(tmp: Path, ports: dict[str, Any], layout: str = "composed",
+               params: dict[str, Any] | None = None) -> list[Process]:
+    """The driver, kinematics node and grasp controller on the simulator's ``ports``, in
+    ``layout``; the grasp controller's process last.  ``params`` go to the driver."""
+    driver = {"servo_port": ports["servo_port"], "sensor_port": ports["sensor_port"],
+              **(params or {})}
+    if layout == "composed":
+        return [start_node(tmp, "bricard_hand_driver", "hand_node", driver)]
+    if layout != "separate":
+        raise ValueError(f"layout {layout!r}: one of {', '.join(LAYOUTS)}")
+    return [
+        start_node(tmp, "bricard_hand_driver", "driver_node", driver),
+        start_node(tmp, "bricard_hand_kinematics", "kinematics_node"),
+        start_node(tmp, "bricard_hand_driver", "grasp_node"),
+    ]
+
+
 def wait_for(predicate: Callable[[], T], timeout: float, what: str, poll: float = 0.01) -> T:
     """Poll ``predicate`` until it returns something truthy; fail naming ``what``."""
     deadline = time.monotonic() + timeout

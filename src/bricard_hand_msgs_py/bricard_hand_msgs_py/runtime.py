@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
 
@@ -28,8 +28,21 @@ def run_node(
     close: Callable[[Node], None] | None = None,
 ) -> None:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM, then ``close`` it and shut down."""
+    run_nodes([(make_node, close)], args, make_executor)
+
+
+def run_nodes(
+    nodes: Sequence[tuple[Callable[[], Node], Callable[[Node], None] | None]],
+    args: list[str] | None = None,
+    make_executor: Callable[[], Executor] = SingleThreadedExecutor,
+) -> None:
+    """Several nodes in one process and one executor (rclpy's composition).
+
+    ``nodes`` are (factory, close) pairs, built in order and closed in reverse, each close
+    before any node is destroyed: the grasp controller stops before the driver relaxes.
+    """
     stop = threading.Event()
-    wake: list[Any] = []  # the guard condition, once the node exists
+    wake: list[Any] = []  # the guard condition, once a node exists
 
     def request_stop(_signum: int, _frame: FrameType | None) -> None:
         stop.set()
@@ -39,12 +52,14 @@ def run_node(
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
-    node = None
+    built: list[tuple[Node, Callable[[Node], None] | None]] = []
     try:
-        node = make_node()
-        wake.append(node.create_guard_condition(lambda: None))
+        for make_node, close in nodes:
+            built.append((make_node(), close))
+        wake.append(built[0][0].create_guard_condition(lambda: None))
         executor = make_executor()
-        executor.add_node(node)
+        for node, _ in built:
+            executor.add_node(node)
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -52,8 +67,9 @@ def run_node(
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut cleanup
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
+        for node, close in reversed(built):
             if close is not None:
                 close(node)
+        for node, _ in reversed(built):
             node.destroy_node()
         rclpy.try_shutdown()
