@@ -1,13 +1,14 @@
 """``demo``: the whole hand on the simulator, driven as another robot's stack would drive it.
 
 Starts hardware_sim with an object in the hand, the driver, kinematics and grasp controller
-nodes (from the colcon install tree, as ``ros2 run`` would), then runs a scenario through the
+nodes (from the colcon install tree, as ``ros2 run`` would: ``hand_node``, the three in one
+process, or with ``--layout separate`` the three executables), then runs a scenario through the
 public topics and services only: palm open, half, closed; grasp; hold; release.  A live status
 line shows the grasp state, palm height and the three forces; the end prints a summary and
 writes a recording (CSV, every topic) and a plot (PNG).  Exit code 0 means every step passed.
 Ctrl-C at any moment stops everything it started.
 
-    demo [--object apple] [--palm-mode auto] [--hold 3] [--out out/demo]
+    demo [--object apple] [--palm-mode auto] [--hold 3] [--out out/demo] [--layout composed]
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from types import FrameType
 from typing import Any
 
 from .sim.objects import get_object, list_objects
+from .stack import LAYOUTS
 
 
 @dataclass
@@ -210,13 +212,14 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="bricard-demo-") as tmp_name:
         tmp = Path(tmp_name)
         try:
-            print(f"starting hardware_sim with object {args.object!r} and the three nodes ...")
+            print(f"starting hardware_sim with object {args.object!r} and the three nodes "
+                  f"({args.layout}) ...")
             sim, ports = stack.start_sim(tmp, "--object", args.object)
             procs.append(sim)
-            params = {"servo_port": ports["servo_port"], "sensor_port": ports["sensor_port"]}
-            procs.append(stack.start_node(tmp, "bricard_hand_driver", "driver_node", params))
-            procs.append(stack.start_node(tmp, "bricard_hand_kinematics", "kinematics_node"))
-            procs.append(stack.start_node(tmp, "bricard_hand_driver", "grasp_node"))
+            procs += stack.start_hand(tmp, ports, args.layout)
+            # the kinematics node publishes servo/targets, and the grasp controller too unless
+            # it is attached to the driver in one process
+            target_publishers = 1 if args.layout == "composed" else 2
             with stack.ros_client_node("bricard_demo") as node:
                 scenario = Scenario(node, args, presets)
                 recorder = TopicRecorder(node, recording_path, stack.NAMESPACE, scenario.t0)
@@ -237,9 +240,10 @@ def run(args: argparse.Namespace) -> int:
                     lambda: scenario.state == "idle"
                     and scenario.height is not None
                     and scenario.mode_pub.get_subscription_count() > 0  # kinematics listens
-                    # and the driver's servo/targets has its two publishers (kinematics, grasp)
+                    # and the driver's servo/targets has its publishers
                     and node.count_subscribers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}") > 0
-                    and node.count_publishers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}") >= 2,
+                    and node.count_publishers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}")
+                    >= target_publishers,
                     30,
                     tick,
                 )
@@ -307,6 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--record", type=Path, default=None,
                         help="CSV file for every topic (default: OUT/recording.csv)")
     parser.add_argument("--list-objects", action="store_true", help="list objects and exit")
+    parser.add_argument("--layout", choices=LAYOUTS, default="composed",
+                        help="the nodes in one process (hand_node, default) or three")
     return parser
 
 

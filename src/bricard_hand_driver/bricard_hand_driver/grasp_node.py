@@ -173,11 +173,12 @@ class GraspNode(Node):
         limits.  A hand-wide stop stops this sequence before the driver writes its hold, so no
         goal of ours follows it.  Everything else (joint_states, diagnostics, services,
         parameters, grasp/state) stays on the ROS interface.  The finger goals then no longer
-        appear on servo/targets.
+        appear on servo/targets (this node stops publishing there).
         """
         for sub in [*self._force_subs, self._stop_event_sub]:
             self.destroy_subscription(sub)
         self._force_subs = []
+        self.destroy_publisher(self._targets_pub)  # introspection shows who really publishes
         driver.add_force_listener(self._on_force)
         driver.add_stop_listener(self._hand_wide_stop)
         self._send_targets = driver.apply_targets

@@ -1,9 +1,13 @@
 """Launch the Bricard hand (driver, kinematics, grasp controller) on a robot with full ROS 2.
 
     ros2 launch bricard_hand_driver bricard_hand.launch.py \
-        servo_port:=/dev/bricard_servo sensor_port:=/dev/bricard_sensor [params_file:=my.yaml]
+        servo_port:=/dev/bricard_servo sensor_port:=/dev/bricard_sensor [params_file:=my.yaml] \
+        [composed:=true]
 
-``params_file`` defaults to the installed ``config/hand.yaml``.
+``params_file`` defaults to the installed ``config/hand.yaml``.  ``composed:=true`` (default)
+runs the three nodes in one process (``hand_node``: the grasp controller attached to the
+driver, contact -> reaction about half the latency); ``composed:=false`` runs the three
+executables, each restartable on its own.  Node names, topics and parameters are the same.
 
 Nothing in the project's tests depends on this file (launch is not installable from PyPI);
 ``make demo`` and the tests start the same executables directly.
@@ -11,6 +15,7 @@ Nothing in the project's tests depends on this file (launch is not installable f
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
@@ -19,6 +24,7 @@ from launch_ros.substitutions import FindPackageShare
 def generate_launch_description() -> LaunchDescription:
     params = LaunchConfiguration("params_file")
     namespace = LaunchConfiguration("namespace")
+    composed = LaunchConfiguration("composed")
     ports = {
         "servo_port": LaunchConfiguration("servo_port"),
         "sensor_port": LaunchConfiguration("sensor_port"),
@@ -35,6 +41,20 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument("namespace", default_value="bricard_hand"),
             DeclareLaunchArgument("servo_port", default_value="/dev/bricard_servo"),
             DeclareLaunchArgument("sensor_port", default_value="/dev/bricard_sensor"),
+            DeclareLaunchArgument(
+                "composed", default_value="true",
+                description="the three nodes in one process (hand_node) or in three",
+            ),
+            # No name= here: it would rename every node of the process.  The port parameters
+            # reach all three; only the driver declares them.
+            Node(
+                package="bricard_hand_driver",
+                executable="hand_node",
+                namespace=namespace,
+                parameters=[params, ports],
+                output="screen",
+                condition=IfCondition(composed),
+            ),
             Node(
                 package="bricard_hand_driver",
                 executable="driver_node",
@@ -42,6 +62,7 @@ def generate_launch_description() -> LaunchDescription:
                 namespace=namespace,
                 parameters=[params, ports],
                 output="screen",
+                condition=UnlessCondition(composed),
             ),
             Node(
                 package="bricard_hand_kinematics",
@@ -50,6 +71,7 @@ def generate_launch_description() -> LaunchDescription:
                 namespace=namespace,
                 parameters=[params],
                 output="screen",
+                condition=UnlessCondition(composed),
             ),
             Node(
                 package="bricard_hand_driver",
@@ -58,6 +80,7 @@ def generate_launch_description() -> LaunchDescription:
                 namespace=namespace,
                 parameters=[params],
                 output="screen",
+                condition=UnlessCondition(composed),
             ),
         ]
     )
