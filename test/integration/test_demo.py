@@ -50,7 +50,7 @@ def test_demo_writes_a_recording_and_a_valid_png(
                   "/bricard_hand/palm/state", "/bricard_hand/grasp/state"):
         assert topic in topics
     assert (out / "logs" / "hardware_sim.log").is_file()  # its stderr: empty on a good run
-    for log in ("driver_node", "kinematics_node", "grasp_node"):
+    for log in ("hand_node",):  # the default layout: the three nodes in one process
         assert (out / "logs" / f"{log}.log").stat().st_size > 0, f"{log}.log not kept"
 
 
