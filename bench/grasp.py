@@ -146,22 +146,23 @@ class Trial:
         """The first goal that pulls the closing ramp back, from ``LOOKBACK_S`` before the
         crossing on.
 
-        On the first sample over the threshold the machine sets the goal to the finger's
-        present angle, which a moving servo trails: the goal drops below the highest one
-        sent so far.  (A ramp step can repeat a tick, so an equal goal does not count.)  The
-        calibrated reading is noisy and can cross a little before the simulated force does:
-        a pull-back in the look-back window is that reaction (0 ms), not a later goal.
+        The ramp's goals only rise.  On the first sample over the threshold the machine sets
+        the goal to the finger's present angle, which a moving servo trails: the goal drops
+        below the one before it.  (A ramp step can repeat a tick, so an equal goal does not
+        count.)  The calibrated reading is noisy and can cross a little before the simulated
+        force does: a pull-back in the look-back window is that reaction (0 ms), not a later
+        goal.  Goals before the window (the preshape opening the fingers) play no part.
         """
         t_cross = self.crossing(finger)
         if t_cross is None:
             return None
-        highest = None
+        previous = None
         for t, sid, ticks in self.goals:
             if int(sid) != FINGER_IDS[finger]:
                 continue
-            if t > t_cross - LOOKBACK_S and highest is not None and ticks < highest:
+            if t > t_cross - LOOKBACK_S and previous is not None and ticks < previous:
                 return t
-            highest = ticks if highest is None else max(highest, ticks)
+            previous = ticks
         return None
 
     def contact_reaction_ms(self, crossing: str = "sustained") -> list[float]:
