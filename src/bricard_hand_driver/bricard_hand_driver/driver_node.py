@@ -295,9 +295,7 @@ class DriverNode(LifecycleNode):
                     stamp = self.get_clock().now().to_msg()
                     pending = [converters.fingertip_force(force, frame, stamp) for frame, force
                                in zip(self._frames, result.samples[-1].forces_n, strict=True)]
-                    for listener in self._force_listeners:
-                        for i, msg in enumerate(pending):
-                            listener(i, msg)
+                    self._notify_forces(pending)
                 if pending is None or now - last_publish < min_interval:
                     continue
                 last_publish = now
@@ -308,6 +306,16 @@ class DriverNode(LifecycleNode):
                 self.get_logger().error(f"sensor stream failed: {exc!r}",
                                         throttle_duration_sec=1.0)
                 self._cycle_stop.wait(0.01)
+
+    def _notify_forces(self, msgs: list[WrenchStamped]) -> None:
+        """Hand a sample to the in-process listeners; a failing one never stops the stream."""
+        for listener in self._force_listeners:
+            try:
+                for i, msg in enumerate(msgs):
+                    listener(i, msg)
+            except Exception as exc:  # noqa: BLE001 - the forces must still be published
+                self.get_logger().error(f"force listener {listener!r} failed: {exc!r}",
+                                        throttle_duration_sec=1.0)
 
     # -- in-process consumers ------------------------------------------------------------------
     def add_force_listener(self, listener: Callable[[int, WrenchStamped], None]) -> None:
@@ -360,7 +368,10 @@ class DriverNode(LifecycleNode):
             response.success, response.message = False, "the driver is not configured"
             return response
         for listener in self._stop_listeners:  # an in-process controller writes no goal after
-            listener()
+            try:
+                listener()
+            except Exception as exc:  # noqa: BLE001 - the hold below must be written anyway
+                self.get_logger().error(f"stop listener {listener!r} failed: {exc!r}")
         held = self.io.stop()  # never raises: a stop must not take the node down
         self._stop_event_pub.publish(Empty())  # so the grasp controller stops its sequence
         if held:
