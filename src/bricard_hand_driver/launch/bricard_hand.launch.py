@@ -13,6 +13,8 @@ Nothing in the project's tests depends on this file (launch is not installable f
 ``make demo`` and the tests start the same executables directly.
 """
 
+from typing import Any
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition, UnlessCondition
@@ -29,6 +31,15 @@ def generate_launch_description() -> LaunchDescription:
         "servo_port": LaunchConfiguration("servo_port"),
         "sensor_port": LaunchConfiguration("sensor_port"),
     }
+
+    def node(package: str, executable: str, name: str | None, parameters: list[Any],
+             condition: IfCondition | UnlessCondition) -> Node:
+        # hand_node gets no name=: it would rename every node of the process
+        extra = {} if name is None else {"name": name}
+        return Node(package=package, executable=executable, namespace=namespace,
+                    parameters=parameters, output="screen", condition=condition, **extra)
+
+    apart = UnlessCondition(composed)
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -45,42 +56,12 @@ def generate_launch_description() -> LaunchDescription:
                 "composed", default_value="true",
                 description="the three nodes in one process (hand_node) or in three",
             ),
-            # No name= here: it would rename every node of the process.  The port parameters
-            # reach all three; only the driver declares them.
-            Node(
-                package="bricard_hand_driver",
-                executable="hand_node",
-                namespace=namespace,
-                parameters=[params, ports],
-                output="screen",
-                condition=IfCondition(composed),
-            ),
-            Node(
-                package="bricard_hand_driver",
-                executable="driver_node",
-                name="driver",
-                namespace=namespace,
-                parameters=[params, ports],
-                output="screen",
-                condition=UnlessCondition(composed),
-            ),
-            Node(
-                package="bricard_hand_kinematics",
-                executable="kinematics_node",
-                name="kinematics",
-                namespace=namespace,
-                parameters=[params],
-                output="screen",
-                condition=UnlessCondition(composed),
-            ),
-            Node(
-                package="bricard_hand_driver",
-                executable="grasp_node",
-                name="grasp_controller",
-                namespace=namespace,
-                parameters=[params],
-                output="screen",
-                condition=UnlessCondition(composed),
-            ),
+            # The port parameters reach all three nodes of hand_node; only the driver
+            # declares them.
+            node("bricard_hand_driver", "hand_node", None, [params, ports],
+                 IfCondition(composed)),
+            node("bricard_hand_driver", "driver_node", "driver", [params, ports], apart),
+            node("bricard_hand_kinematics", "kinematics_node", "kinematics", [params], apart),
+            node("bricard_hand_driver", "grasp_node", "grasp_controller", [params], apart),
         ]
     )
