@@ -70,19 +70,38 @@ def executable(package: str, name: str) -> Path:
     return path
 
 
+PR_SET_PDEATHSIG = 1
+
+
+def _term_when_parent_dies() -> None:
+    """In the child, before exec: SIGTERM it when the process that started it dies."""
+    import ctypes
+
+    ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
 class Process:
-    """A child process with its output in a log file; stopped with SIGINT, then harder."""
+    """A child process with its output in a log file; stopped with SIGINT, then harder.
+
+    It runs in a session of its own (a Ctrl-C in the terminal reaches only the parent, which
+    stops its children in order), so a parent killed outright would leave it running: the
+    child asks Linux for a SIGTERM when that happens (``PR_SET_PDEATHSIG``; it survives the
+    exec).  Linux sends it when the *thread* that started the child ends, so only children
+    started from the main thread ask for it.
+    """
 
     def __init__(self, cmd: Sequence[str], log: Path, stdout_pipe: bool = False) -> None:
         self.cmd = list(cmd)
         self.log_path = log
         self._log = log.open("wb")
+        on_main_thread = threading.current_thread() is threading.main_thread()
         self.popen = subprocess.Popen(  # noqa: S603 - our own executables
             ["bash", "-c", '. "$0/setup.sh" && exec "$@"', str(INSTALL), *self.cmd],
             cwd=ROOT,
             stdout=subprocess.PIPE if stdout_pipe else self._log,
             stderr=self._log,
             start_new_session=True,
+            preexec_fn=_term_when_parent_dies if on_main_thread else None,  # noqa: PLW1509
         )
 
     def read_json_line(self, timeout: float = 20.0) -> dict[str, Any]:
