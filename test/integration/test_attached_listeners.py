@@ -38,15 +38,15 @@ def _sample() -> list[Any]:
 
 
 def test_a_failing_force_listener_does_not_starve_the_others(driver: DriverNode) -> None:
-    seen: list[tuple[int, float]] = []
+    seen: list[list[float]] = []
 
-    def broken(_i: int, _msg: Any) -> None:
+    def broken(_msgs: list[Any]) -> None:
         raise RuntimeError("boom")
 
     driver.add_force_listener(broken)
-    driver.add_force_listener(lambda i, m: seen.append((i, m.wrench.force.z)))
+    driver.add_force_listener(lambda msgs: seen.append([m.wrench.force.z for m in msgs]))
     driver._notify_forces(_sample())  # noqa: SLF001 - the sensor thread's call
-    assert seen == [(0, 0.1), (1, 0.2), (2, 0.3)]
+    assert seen == [[0.1, 0.2, 0.3]]
 
 
 class _HeldIO:

@@ -96,9 +96,11 @@ class DriverNode(LifecycleNode):
         self._cycle_times: list[float] = []
         self._frames = [f"{self.p['frame_prefix']}{n}_tip" for n in names.FINGER_SERVOS]
         # In-process consumers (hand_node's grasp controller, like a ros2_control controller
-        # in the hardware's loop): called on the sensor thread with each fingertip message
-        # right after it is published, and before a hand-wide stop is written.
-        self._force_listeners: list[Callable[[int, WrenchStamped], None]] = []
+        # in the hardware's loop): called on the sensor thread with each board sample's
+        # fingertip messages, on the bus thread with each cycle's joint_states and palm
+        # state, and before a hand-wide stop is written.
+        self._force_listeners: list[Callable[[list[WrenchStamped]], None]] = []
+        self._cycle_listeners: list[Callable[[JointState | None, JointState | None], None]] = []
         self._stop_listeners: list[Callable[[], None]] = []
 
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
@@ -250,20 +252,27 @@ class DriverNode(LifecycleNode):
         if result.reconnected:
             self.get_logger().info("servo bus back: positions re-read and held")
         fresh = [j for j in result.joints if j.fresh]
+        joints_msg = palm_msg = None
         if fresh:
-            self._joint_pub.publish(
-                converters.joint_state(
-                    [j.name for j in fresh],
-                    [j.position for j in fresh],
-                    [j.velocity for j in fresh],
-                    [j.effort for j in fresh],
-                    stamp=stamp,
-                )
+            joints_msg = converters.joint_state(
+                [j.name for j in fresh],
+                [j.position for j in fresh],
+                [j.velocity for j in fresh],
+                [j.effort for j in fresh],
+                stamp=stamp,
             )
+            self._joint_pub.publish(joints_msg)
         palm = self.palm.update({j.name: j.position for j in fresh})
         if palm is not None:
-            self._palm_pub.publish(converters.palm_state(palm.l1, palm.l2, palm.l3, stamp))
+            palm_msg = converters.palm_state(palm.l1, palm.l2, palm.l3, stamp)
+            self._palm_pub.publish(palm_msg)
             self._metrics_pub.publish(converters.metrics_array(palm.metrics))
+        for listener in self._cycle_listeners:
+            try:
+                listener(joints_msg, palm_msg)
+            except Exception as exc:  # noqa: BLE001 - the cycle must go on
+                self.get_logger().error(f"cycle listener {listener!r} failed: {exc!r}",
+                                        throttle_duration_sec=1.0)
 
     def _sensor_loop(self) -> None:
         """Publish each new fingertip sample as its frame arrives (at most ``force_rate``).
@@ -311,16 +320,24 @@ class DriverNode(LifecycleNode):
         """Hand a sample to the in-process listeners; a failing one never stops the stream."""
         for listener in self._force_listeners:
             try:
-                for i, msg in enumerate(msgs):
-                    listener(i, msg)
+                listener(msgs)
             except Exception as exc:  # noqa: BLE001 - the forces must still be published
                 self.get_logger().error(f"force listener {listener!r} failed: {exc!r}",
                                         throttle_duration_sec=1.0)
 
     # -- in-process consumers ------------------------------------------------------------------
-    def add_force_listener(self, listener: Callable[[int, WrenchStamped], None]) -> None:
-        """Also hand each finger_N/force message to ``listener(i, msg)`` on the sensor thread."""
+    def add_force_listener(self, listener: Callable[[list[WrenchStamped]], None]) -> None:
+        """Also hand each sample's finger_N/force messages (finger 1, 2, 3) to
+        ``listener(msgs)`` on the sensor thread, every board sample, before they are
+        published."""
         self._force_listeners.append(listener)
+
+    def add_cycle_listener(
+        self, listener: Callable[[JointState | None, JointState | None], None]
+    ) -> None:
+        """Also hand each bus cycle's joint_states and palm/state messages (None when not
+        published in that cycle) to ``listener(joints, palm)`` on the bus thread."""
+        self._cycle_listeners.append(listener)
 
     def add_stop_listener(self, listener: Callable[[], None]) -> None:
         """Call ``listener()`` on a hand-wide stop, before the hold is written."""

@@ -148,9 +148,11 @@ class GraspNode(Node):
             )
             for i, topic in enumerate(names.FINGER_FORCES)
         ]
-        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, latest)
+        self._joint_subs = [
+            self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, latest),
+            self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, latest),
+        ]
         self._palm_height: float | None = None  # palm/state L3 [m]: preshaping waits for it
-        self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state, latest)
         self.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS
         )
@@ -168,18 +170,21 @@ class GraspNode(Node):
         """Share a process with the driver (hand_node): the contact path skips the executor.
 
         The fingertip forces come straight from the driver's sensor thread (the step that
-        stops a closing ramp runs there, on the sample that crossed the threshold) and the
-        finger goals go straight into the driver's servo/targets handler, with its checks and
-        limits.  A hand-wide stop stops this sequence before the driver writes its hold, so no
-        goal of ours follows it.  Everything else (joint_states, diagnostics, services,
-        parameters, grasp/state) stays on the ROS interface.  The finger goals then no longer
-        appear on servo/targets (this node stops publishing there).
+        stops a closing ramp runs there, on the sample that crossed the threshold), the joint
+        and palm readings from its bus thread, and the finger goals go straight into the
+        driver's servo/targets handler, with its checks and limits: the executor is left
+        with this node's timer and services, and no longer competes with the two threads for
+        the interpreter 400 times a second.  A hand-wide stop stops this sequence before the
+        driver writes its hold, so no goal of ours follows it.  Everything else (diagnostics,
+        services, parameters, grasp/state) stays on the ROS interface.  The finger goals then
+        no longer appear on servo/targets (this node stops publishing there).
         """
-        for sub in [*self._force_subs, self._stop_event_sub]:
+        for sub in [*self._force_subs, *self._joint_subs, self._stop_event_sub]:
             self.destroy_subscription(sub)
-        self._force_subs = []
+        self._force_subs, self._joint_subs = [], []
         self.destroy_publisher(self._targets_pub)  # introspection shows who really publishes
-        driver.add_force_listener(self._on_force)
+        driver.add_force_listener(self._on_sample)
+        driver.add_cycle_listener(self._on_cycle)
         driver.add_stop_listener(self._hand_wide_stop)
         self._send_targets = driver.apply_targets
         self._targets_unready = lambda: None if driver.is_active else "the driver is not active yet"
@@ -215,23 +220,34 @@ class GraspNode(Node):
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_force(self, i: int, msg: WrenchStamped) -> None:
+        """One finger_N/force message (the topic)."""
+        self._on_forces([(i, msg)])
+
+    def _on_sample(self, msgs: list[WrenchStamped]) -> None:
+        """A whole board sample from an attached driver: one step even when several fingers
+        touch in it (one goal write, not three)."""
+        self._on_forces(list(enumerate(msgs)))
+
+    def _on_forces(self, forces: list[tuple[int, WrenchStamped]]) -> None:
         # The driver publishes the three fingertips of one board sample back to back (up to
         # force_rate, 250 Hz): step once the set is complete, at most at sample_step_rate (the
         # machine's gains are per second, so stepping on every message bought nothing but load
         # on this node and goal writes on the bus).  A finger whose message is late or lost is
         # picked up by the next step.  A force crossing the contact threshold is stepped at
         # once: that step stops the closing ramp.
-        force = float(msg.wrench.force.z)
+        touch = False
         with self._lock:
             threshold = self.controller.machine.params.contact_threshold_n
-            touch = force >= threshold > self._force[i] or (
-                math.isnan(self._force[i]) and force >= threshold
-            )
-            self._force[i] = force
             self._arrival = time.monotonic()
-            stamp = self._cycle(msg.header)
-            self._stamp_force[i] = max(self._stamp_force[i], stamp)
-            self._force_new[i] = True
+            for i, msg in forces:
+                force = float(msg.wrench.force.z)
+                touch |= force >= threshold > self._force[i] or (
+                    math.isnan(self._force[i]) and force >= threshold
+                )
+                self._force[i] = force
+                stamp = self._cycle(msg.header)
+                self._stamp_force[i] = max(self._stamp_force[i], stamp)
+                self._force_new[i] = True
             due = all(self._force_new) and (
                 self._arrival - self._last_step >= self._sample_interval
             )
@@ -255,6 +271,13 @@ class GraspNode(Node):
                     self._load[i] = abs(float(effort)) / self._stall_torque
                     self._angle_new[i] = True
                     self._missing[i] = False
+
+    def _on_cycle(self, joints: JointState | None, palm: JointState | None) -> None:
+        """One bus cycle of an attached driver (its messages, or None where it had none)."""
+        if joints is not None:
+            self._on_joints(joints)
+        if palm is not None:
+            self._on_palm_state(palm)
 
     def _on_palm_state(self, msg: JointState) -> None:
         if len(msg.position) == len(names.PALM_STATE_NAMES):
