@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
 
 from bricard_hand_driver.sim.core import send_control
 from bricard_hand_msgs_py import names, qos
@@ -34,7 +35,7 @@ def hand(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     with ros_test_node("test_hand_node") as node:
         palm: list[JointState] = []
         node.create_subscription(JointState, names.PALM_STATE, palm.append, qos.STATE)
-        states: list[str] = []
+        states: list[str] = []  # grasp/state
         node.create_subscription(String, names.GRASP_STATE, lambda m: states.append(m.data),
                                  qos.LATCHED)
         height_pub = node.create_publisher(Float64, names.PALM_HEIGHT_CMD, qos.COMMAND)
@@ -44,10 +45,16 @@ def hand(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
             wait_for(lambda: height_pub.get_subscription_count() > 0, 10, "kinematics node")
             time.sleep(0.5)  # the far side of that discovery
             yield {"proc": proc, "ports": ports, "node": node, "palm": palm,
-                   "height_pub": height_pub, "sim": sim}
+                   "height_pub": height_pub, "sim": sim, "states": states}
         finally:
             proc.stop()
             sim.stop()
+
+
+def _call(client: Any) -> Trigger.Response:
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(Trigger.Request())
+    return wait_for(lambda: future.result() if future.done() else None, 10, "service reply")
 
 
 def _control(hand: dict[str, Any], cmd: str, **args: Any) -> Any:
@@ -66,11 +73,38 @@ def test_one_process_serves_the_three_nodes_by_their_usual_names(hand: dict[str,
     assert hand["proc"].alive()
 
 
-def test_the_grasp_controller_no_longer_publishes_servo_targets(hand: dict[str, Any]) -> None:
-    publishers = {i.node_name for i in hand["node"].get_publishers_info_by_topic(
-        f"/bricard_hand/{names.SERVO_TARGETS}")}
-    assert names.KINEMATICS_NODE in publishers
-    assert names.GRASP_NODE not in publishers  # its goals go straight to the driver
+def test_grasp_goals_are_on_servo_targets_for_a_listener_and_reach_the_bus_once(
+    hand: dict[str, Any],
+) -> None:
+    """Attached, the goals go straight to the driver; a copy is published for whoever
+    watches servo/targets, and the driver must not apply that copy again."""
+    node = hand["node"]
+    seen: list[JointState] = []
+    sub = node.create_subscription(JointState, names.SERVO_TARGETS, seen.append, qos.COMMAND)
+    grasp = node.create_client(Trigger, names.GRASP)
+    release = node.create_client(Trigger, names.RELEASE)
+    try:
+        wait_for(lambda: len(node.get_publishers_info_by_topic(
+            f"/bricard_hand/{names.SERVO_TARGETS}")) >= 2, 10, "servo/targets publishers")
+        _control(hand, "object_place", name="sphere_80")
+        time.sleep(0.5)  # this subscription matched on the grasp controller's side
+        mark = time.monotonic()
+        assert _call(grasp).success
+        wait_for(lambda: hand["states"][-1] in {"holding", "empty", "fault", "lost"}, 20,
+                 "the grasp to end")
+        assert hand["states"][-1] == "holding", hand["states"][-5:]
+        time.sleep(0.3)
+        finger_msgs = [m for m in seen if set(m.name) <= set(names.FINGER_SERVOS)]
+        assert len(finger_msgs) > 20, "no finger goals seen on servo/targets"
+        writes = [g for g in _control(hand, "servo_goal_log", since=mark)
+                  if int(g[1]) in FINGER_IDS]
+        # one write per goal message (three servos each), not two: no copy applied again
+        assert len(writes) <= 3 * len(finger_msgs) + 9, (len(writes), len(finger_msgs))
+    finally:
+        assert _call(release).success
+        wait_for(lambda: hand["states"][-1] == "idle", 10, "idle after release")
+        _control(hand, "object_remove")
+        node.destroy_subscription(sub)
 
 
 def test_a_height_command_moves_the_palm_through_the_kinematics_node(

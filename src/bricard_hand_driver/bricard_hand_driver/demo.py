@@ -217,9 +217,6 @@ def run(args: argparse.Namespace) -> int:
             sim, ports = stack.start_sim(tmp, "--object", args.object)
             procs.append(sim)
             procs += stack.start_hand(tmp, ports, args.layout)
-            # the kinematics node publishes servo/targets, and the grasp controller too unless
-            # it is attached to the driver in one process
-            target_publishers = 1 if args.layout == "composed" else 2
             with stack.ros_client_node("bricard_demo") as node:
                 scenario = Scenario(node, args, presets)
                 recorder = TopicRecorder(node, recording_path, stack.NAMESPACE, scenario.t0)
@@ -240,10 +237,9 @@ def run(args: argparse.Namespace) -> int:
                     lambda: scenario.state == "idle"
                     and scenario.height is not None
                     and scenario.mode_pub.get_subscription_count() > 0  # kinematics listens
-                    # and the driver's servo/targets has its publishers
+                    # and the driver's servo/targets has its two publishers (kinematics, grasp)
                     and node.count_subscribers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}") > 0
-                    and node.count_publishers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}")
-                    >= target_publishers,
+                    and node.count_publishers(f"{stack.NAMESPACE}/{names.SERVO_TARGETS}") >= 2,
                     30,
                     tick,
                 )

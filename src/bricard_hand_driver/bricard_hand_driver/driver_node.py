@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
@@ -102,6 +103,10 @@ class DriverNode(LifecycleNode):
         self._force_listeners: list[Callable[[list[WrenchStamped]], None]] = []
         self._cycle_listeners: list[Callable[[JointState | None, JointState | None], None]] = []
         self._stop_listeners: list[Callable[[], None]] = []
+        # Goals applied in-process, by content: their copy on servo/targets (published for
+        # whoever watches the topic) is not applied a second time, later than a newer goal.
+        self._direct_goals: OrderedDict[Hashable, None] = OrderedDict()
+        self._direct_lock = threading.Lock()
 
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STATE)
         self._palm_pub = self.create_publisher(JointState, names.PALM_STATE, qos.STATE)
@@ -343,6 +348,16 @@ class DriverNode(LifecycleNode):
         """Call ``listener()`` on a hand-wide stop, before the hold is written."""
         self._stop_listeners.append(listener)
 
+    def apply_targets_direct(self, msg: JointState) -> None:
+        """A servo/targets message from this process: applied now, and its copy on the topic
+        (if it is published there too) ignored.  Stamp such messages: the copy is told by
+        stamp and content."""
+        with self._direct_lock:
+            self._direct_goals[_goal_key(msg)] = None
+            while len(self._direct_goals) > DIRECT_GOALS_KEPT:
+                self._direct_goals.popitem(last=False)
+        self._apply(msg)
+
     @property
     def is_active(self) -> bool:
         """Goals can be written (configured and activated)."""
@@ -351,6 +366,14 @@ class DriverNode(LifecycleNode):
     # -- commands ----------------------------------------------------------------------------
     def apply_targets(self, msg: JointState) -> None:
         """A servo/targets message (the subscription's callback; thread-safe)."""
+        key = _goal_key(msg)
+        with self._direct_lock:
+            if key in self._direct_goals:
+                del self._direct_goals[key]
+                return  # applied already, by apply_targets_direct
+        self._apply(msg)
+
+    def _apply(self, msg: JointState) -> None:
         if self.io is None:
             self.get_logger().warning(f"{names.SERVO_TARGETS} ignored: the driver is not active")
             return
@@ -474,6 +497,15 @@ class DriverNode(LifecycleNode):
             stat.summary(ERROR, f"sensor stream stale ({self.io.sensor.state.value})")
         else:
             stat.summary(OK, "streaming")
+
+
+#: How many in-process goals are remembered for telling their topic copies (5 s at 200 Hz).
+DIRECT_GOALS_KEPT = 1000
+
+
+def _goal_key(msg: JointState) -> Hashable:
+    stamp = msg.header.stamp
+    return (stamp.sec, stamp.nanosec, tuple(msg.name), tuple(msg.position))
 
 
 def close_driver(node: DriverNode) -> None:

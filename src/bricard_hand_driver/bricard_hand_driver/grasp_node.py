@@ -176,17 +176,23 @@ class GraspNode(Node):
         with this node's timer and services, and no longer competes with the two threads for
         the interpreter 400 times a second.  A hand-wide stop stops this sequence before the
         driver writes its hold, so no goal of ours follows it.  Everything else (diagnostics,
-        services, parameters, grasp/state) stays on the ROS interface.  The finger goals then
-        no longer appear on servo/targets (this node stops publishing there).
+        services, parameters, grasp/state) stays on the ROS interface.  The finger goals are
+        still published on servo/targets while anyone besides the driver listens there
+        (``ros2 topic echo``, a recorder); the driver knows them and does not apply them twice.
         """
         for sub in [*self._force_subs, *self._joint_subs, self._stop_event_sub]:
             self.destroy_subscription(sub)
         self._force_subs, self._joint_subs = [], []
-        self.destroy_publisher(self._targets_pub)  # introspection shows who really publishes
         driver.add_force_listener(self._on_sample)
         driver.add_cycle_listener(self._on_cycle)
         driver.add_stop_listener(self._hand_wide_stop)
-        self._send_targets = driver.apply_targets
+
+        def send(msg: JointState) -> None:
+            driver.apply_targets_direct(msg)
+            if self._targets_pub.get_subscription_count() > 1:  # someone besides the driver
+                self._targets_pub.publish(msg)  # for the record; the driver skips this copy
+
+        self._send_targets = send
         self._targets_unready = lambda: None if driver.is_active else "the driver is not active yet"
 
     def _no_target_subscriber(self) -> str | None:
@@ -336,9 +342,10 @@ class GraspNode(Node):
             goals = [(n, g) for n, g in
                      zip(names.FINGER_SERVOS, commands.finger_goals, strict=True) if g is not None]
             if goals:
-                self._send_targets(
-                    converters.joint_state([n for n, _ in goals], [g for _, g in goals])
-                )
+                self._send_targets(converters.joint_state(
+                    [n for n, _ in goals], [g for _, g in goals],
+                    stamp=self.get_clock().now().to_msg(),
+                ))
             if commands.palm_mode is not None:
                 self._mode_pub.publish(String(data=commands.palm_mode))
             if commands.state != self._state:
