@@ -64,6 +64,7 @@ from bricard_hand_driver.stack import (  # noqa: E402
     LAYOUTS,
     Process,
     isolate_ros_domain,
+    layouts_arg,
     ros_client_node,
     start_hand,
     start_sim,
@@ -542,7 +543,7 @@ def main() -> int:
     parser.add_argument("--target", type=float, default=2.0, help="target_force [N]")
     parser.add_argument("--hold", type=float, default=1.0, help="seconds held before release")
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (sensor noise)")
-    parser.add_argument("--layouts", default="composed,separate",
+    parser.add_argument("--layouts", type=layouts_arg, default="composed,separate",
                         help=f"comma-separated, run one after the other: {', '.join(LAYOUTS)}; "
                         "the last line is the first one's")
     parser.add_argument("--breakdown", action="store_true",
@@ -551,15 +552,11 @@ def main() -> int:
     parser.add_argument("--force-rate", type=float, default=None,
                         help="the driver's force_rate [Hz] (default: its own, 250)")
     args = parser.parse_args()
-    layouts = [x.strip() for x in args.layouts.split(",") if x.strip()]
-    for layout in layouts:
-        if layout not in LAYOUTS:
-            parser.error(f"unknown layout {layout!r}: one of {', '.join(LAYOUTS)}")
     isolate_ros_domain()  # before any node starts
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
     for name in objects:
         get_object(name)  # fail early on a typo
-    summaries = [run_layout(layout, objects, args) for layout in layouts]
+    summaries = [run_layout(layout, objects, args) for layout in args.layouts]
     if len(summaries) > 1:
         print_comparison(summaries)
     first = summaries[0]

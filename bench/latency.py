@@ -33,6 +33,7 @@ from bricard_hand_driver.sim.core import send_control  # noqa: E402
 from bricard_hand_driver.stack import (  # noqa: E402
     LAYOUTS,
     isolate_ros_domain,
+    layouts_arg,
     ros_client_node,
     start_hand,
     start_sim,
@@ -122,16 +123,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--commands", type=int, default=300)
     parser.add_argument("--period", type=float, default=0.02, help="seconds between commands")
-    parser.add_argument("--layouts", default="composed,separate",
+    parser.add_argument("--layouts", type=layouts_arg, default="composed,separate",
                         help=f"comma-separated, one after the other: {', '.join(LAYOUTS)}; "
                         "the last line is the first one's")
     args = parser.parse_args()
-    layouts = [x.strip() for x in args.layouts.split(",") if x.strip()]
-    for layout in layouts:
-        if layout not in LAYOUTS:
-            parser.error(f"unknown layout {layout!r}: one of {', '.join(LAYOUTS)}")
     isolate_ros_domain()  # before any node starts
-    results = [measure(layout, args) for layout in layouts]
+    results = [measure(layout, args) for layout in args.layouts]
     lines = [report(r) for r in results]
     if len(results) == 2:
         a, b = (r["latencies"] for r in results)

@@ -169,6 +169,18 @@ def start_node(
 LAYOUTS = ("composed", "separate")
 
 
+def layouts_arg(text: str) -> list[str]:
+    """An argparse type: a comma-separated list of ``LAYOUTS`` (benches run each in turn)."""
+    import argparse
+
+    layouts = [x.strip() for x in text.split(",") if x.strip()]
+    unknown = [x for x in layouts if x not in LAYOUTS]
+    if unknown or not layouts:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: comma-separated layouts, each one of {', '.join(LAYOUTS)}")
+    return layouts
+
+
 def start_hand(tmp: Path, ports: dict[str, Any], layout: str = "composed",
                params: dict[str, Any] | None = None) -> list[Process]:
     """The driver, kinematics node and grasp controller on the simulator's ``ports``, in
