@@ -1,11 +1,12 @@
-"""``grasp_controller`` node: force-feedback grasps through the public topics only.
+"""``grasp_controller`` node: force-feedback grasps on the driver's readings and goal path.
 
 It feeds the pure grasp machine (:mod:`bricard_hand_driver.grasp`) with what the driver
 publishes (finger angles and loads from joint_states, forces from finger_N/force, servo error
 bits from /diagnostics), steps it the moment a bus cycle's set of fingertip forces is complete
 (and on a timer, so timeouts and a silent stream are noticed), and publishes its commands:
 finger goals on servo/targets, the palm preset on palm/mode_cmd, the state on grasp/state
-(latched).
+(latched).  In ``hand_node``, one process with the driver, the readings and the finger goals
+skip the executor (:meth:`GraspNode.attach_to_driver`).
 
 Services: ``grasp``, ``release`` (std_srvs/Trigger) and ``grasp/stop`` (stop the grasp
 sequence, fingers held where they are).  The hand-wide ``stop`` belongs to the driver; when it
