@@ -5,6 +5,14 @@
 with its arrival time on the shared monotonic clock (the simulator stamps its goal and reply
 logs on the same clock), and offers the fault knobs of the simulator's control socket.
 
+Two layouts (``bricard_hand_driver.stack.LAYOUTS``): ``separate`` runs ``driver_node``,
+``kinematics_node`` and ``grasp_node`` as three processes; ``composed`` runs ``hand_node``, the
+three nodes in one process (the grasp controller attached to the driver).  In composed, the
+one process stands for every node key ("driver", "kinematics", "grasp"): ``alive``, ``pid``
+and ``procs`` answer for it under each key, killing one key is killing the process (every key
+is then expected down), ``start_node`` of any key restarts the whole process, and the shared
+log is split back into the nodes' texts by logger name.
+
 The simulated servos' EEPROM angle limits are set to the driver's configured limits
 (``--angle-limits`` from ``config/sim.yaml``), so the simulator's ``limit_violations``
 counter means exactly "a goal outside the configured limits reached a servo".
@@ -16,6 +24,7 @@ import atexit
 import contextlib
 import math
 import os
+import re
 import signal
 import threading
 import time
@@ -44,6 +53,7 @@ from bricard_hand_driver.hand_config import HandConfig  # noqa: E402
 from bricard_hand_driver.sim.core import send_control  # noqa: E402
 from bricard_hand_driver.stack import (  # noqa: E402
     INSTALL,
+    LAYOUTS,
     NAMESPACE,
     Process,
     ros_client_node,
@@ -73,6 +83,11 @@ NODES = {
 }
 NODE_NAMES = {"driver": names.DRIVER_NODE, "kinematics": names.KINEMATICS_NODE,
               "grasp": names.GRASP_NODE}
+#: The composed layout's one executable (driver, kinematics and grasp controller in a process).
+COMPOSED = ("bricard_hand_driver", "hand_node")
+#: The logger of a ROS log line: ``[INFO] [1797207455.04] [bricard_hand.driver]: ...``.
+LOG_LINE = re.compile(r"^\[[A-Z]+\] \[[0-9.]+\] \[(?:[^\]]*\.)?([\w]+)\]: ")
+KEY_OF_NODE = {v: k for k, v in NODE_NAMES.items()}
 #: The recorders' reader history.  The public STATE profile keeps 10 samples, 50 ms of
 #: joint_states at 200 Hz: this client shares a process (and the GIL) with the 1 kHz command
 #: threads, and when it was late by more than that, DDS overwrote samples the driver had
@@ -222,11 +237,15 @@ class Series:
 
 # -- the stack --------------------------------------------------------------------------------
 class FaultStack:
-    """hardware_sim + driver + kinematics (+ grasp_controller when installed) + a client node."""
+    """hardware_sim + driver + kinematics (+ grasp_controller when installed) + a client node,
+    in ``layout`` ("separate": three processes, "composed": ``hand_node``)."""
 
-    def __init__(self, base: Path, seed: int = 0) -> None:
+    def __init__(self, base: Path, seed: int = 0, layout: str = "separate") -> None:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout {layout!r}: one of {', '.join(LAYOUTS)}")
         self.base = base
         self.seed = seed
+        self.layout = layout
         self.hand = configured_hand()
         self.workspace = palm_workspace()
         self.with_grasp = grasp_installed()
@@ -259,17 +278,36 @@ class FaultStack:
             "--seed", str(self.seed),
         )
         self._start_client()
-        for key in ("driver", "kinematics", "grasp"):
-            if key != "grasp" or self.with_grasp:
+        if self.composed:
+            self.start_node("driver")  # hand_node: every key at once
+        else:
+            for key in self.node_keys():
                 self.start_node(key)
         self.wait_ready(60.0)
         self.broken = False
 
+    @property
+    def composed(self) -> bool:
+        return self.layout == "composed"
+
+    def node_keys(self) -> tuple[str, ...]:
+        """The node keys of this stack: driver, kinematics and (when installed) grasp."""
+        return ("driver", "kinematics", "grasp") if self.with_grasp else ("driver", "kinematics")
+
     def start_node(self, key: str) -> Process:
-        """(Re)start one node from the install tree with its own log file."""
-        package, executable = NODES[key]
+        """(Re)start one node from the install tree with its own log file.
+
+        In the composed layout every key is the one ``hand_node`` process: this starts it
+        (with the driver's parameters) and binds it to every key."""
+        if self.composed:
+            (package, executable), keys = COMPOSED, self.node_keys()
+            running = [k for k in keys if self.alive(k)]
+            if running:
+                raise RuntimeError(f"hand_node still runs ({key} asked to restart): kill it first")
+        else:
+            (package, executable), keys = NODES[key], (key,)
         params: dict[str, Any] = {}
-        if key == "driver":
+        if "driver" in keys:  # as stack.start_hand starts it, with a faster diagnostics rate
             params = {"servo_port": self.ports["servo_port"],
                       "sensor_port": self.ports["sensor_port"],
                       "diagnostics_rate": DIAG_RATE_HZ}
@@ -277,10 +315,34 @@ class FaultStack:
         tmp = self.base / f"run{self.runs}" / f"{executable}-{n}"
         tmp.mkdir(parents=True, exist_ok=True)
         proc = start_node(tmp, package, executable, params)
-        self.procs[key] = proc
+        for k in keys:
+            self.procs[k] = proc
+            self.expected_down.discard(k)
         self.all_procs.append(proc)
-        self.expected_down.discard(key)
         return proc
+
+    def sharing(self, key: str) -> set[str]:
+        """The node keys that run in ``key``'s process (``key`` itself included): killing it
+        takes all of them down."""
+        proc = self.procs.get(key)
+        return {k for k, p in self.procs.items() if p is proc} | {key}
+
+    def label(self, key: str) -> str:
+        """How a node key's process is named in failure texts: the key, or hand_node."""
+        return COMPOSED[1] if self.composed else key
+
+    def processes(self) -> dict[str, str]:
+        """One node key per running-or-not process, by its label (separate: each key;
+        composed: {"hand_node": "driver"})."""
+        out: dict[str, str] = {}
+        for key, proc in self.procs.items():
+            if all(self.procs[k] is not proc for k in out.values()):
+                out[self.label(key)] = key
+        return out
+
+    def expect_down(self, key: str) -> None:
+        """A scenario takes ``key`` down on purpose (with every node of its process)."""
+        self.expected_down |= self.sharing(key)
 
     def stop(self) -> None:
         """Stop every node ever started here (a replaced one may still run), then the sim."""
@@ -327,13 +389,24 @@ class FaultStack:
         return out
 
     def new_log_text(self, offsets: dict[Path, int]) -> dict[str, str]:
-        """What each node wrote since ``offsets``, by node key (restarts concatenated)."""
+        """What each node wrote since ``offsets``, by node key (restarts concatenated).
+
+        hand_node's one log is split by each line's logger (``[bricard_hand.driver]``...);
+        lines without a node's logger (a Python traceback on stderr, rclpy's own loggers)
+        are kept under "hand_node", so every line is in exactly one text."""
         out: dict[str, str] = {}
         for proc in self.all_procs:
-            key = next((k for k, (_, exe) in NODES.items() if exe in proc.cmd[0]), "?")
+            key = next((k for k, (_, exe) in NODES.items() if exe in proc.cmd[0]), None)
             with contextlib.suppress(OSError), proc.log_path.open("rb") as f:
                 f.seek(offsets.get(proc.log_path, 0))
-                out[key] = out.get(key, "") + f.read().decode(errors="replace")
+                text = f.read().decode(errors="replace")
+            if key is not None:
+                out[key] = out.get(key, "") + text
+                continue
+            for line in text.splitlines(keepends=True):
+                m = LOG_LINE.match(line)
+                owner = KEY_OF_NODE.get(m.group(1), COMPOSED[1]) if m else COMPOSED[1]
+                out[owner] = out.get(owner, "") + line
         return out
 
     # -- the client node ------------------------------------------------------------------------
@@ -461,9 +534,10 @@ class FaultStack:
         """What is not normal right now (empty: healthy)."""
         out = []
         now = time.monotonic()
-        for key in self.procs:
+        for label, key in self.processes().items():
             if key not in self.expected_down and not self.alive(key):
-                out.append(f"{key} node is not running (exit {self.procs[key].popen.poll()})")
+                what = label if self.composed else f"{key} node"
+                out.append(f"{what} is not running (exit {self.procs[key].popen.poll()})")
         if self.joints_complete(now - window) is None:
             out.append(f"no joint_states with all six servos in the last {window} s")
         for i, series in enumerate(self.forces):
