@@ -13,6 +13,13 @@ same clock, so a goal can be ordered against the replug that preceded it.
 
 Grasp scenarios (``grasp=True``) need the ``grasp_controller`` node and the simulator's object
 world; without them they are skipped with the reason.
+
+Every scenario runs on both layouts of the stack (``FaultStack.layout``) unless it says why
+not (``composed=``, the reason it is skipped on ``hand_node``): a node that shares a process
+with the others cannot be killed or restarted alone.  Killing the driver in the composed
+layout kills ``hand_node`` (all three nodes), and the scenarios that do so check that.  None
+of the checks watches servo/targets for the grasp controller's goals (they are not on it in
+the composed layout): every goal is taken from the simulator's goal log.
 """
 
 from __future__ import annotations
@@ -139,15 +146,24 @@ class Scenario:
     quick: bool = True  # part of the quick subset (make test)
     grasp: bool = False  # needs grasp_controller and the object world
     kills: tuple[str, ...] = ()  # nodes the scenario kills (and restarts) on purpose
+    composed: str = ""  # why it does not apply to the composed layout (empty: it runs there)
 
 
 SCENARIOS: list[Scenario] = []
+#: A scenario that kills one node alone cannot run on hand_node, where the nodes share a
+#: process; killing the driver there is killing hand_node, which the driver scenarios adapt to.
+ADAPTED_KILLS = ("driver",)
 
 
 def scenario(key: str, fault: str, must: str, *, quick: bool = True, grasp: bool = False,
-             kills: tuple[str, ...] = ()) -> Callable[[Run], Run]:
+             kills: tuple[str, ...] = (), composed: str = "") -> Callable[[Run], Run]:
+    if kills and set(kills) - set(ADAPTED_KILLS) and not composed:
+        raise ValueError(f"scenario {key} kills {kills} alone: say why it is skipped on the "
+                         "composed layout (composed=...)")
+
     def register(fn: Run) -> Run:
-        SCENARIOS.append(Scenario(key, fault, " ".join(must.split()), fn, quick, grasp, kills))
+        SCENARIOS.append(Scenario(key, fault, " ".join(must.split()), fn, quick, grasp, kills,
+                                  " ".join(composed.split())))
         return fn
 
     return register
@@ -987,7 +1003,8 @@ def nano_reset(stack: FaultStack, d: Durations, out: Outcome) -> None:
 
 # -- floods and bad input --------------------------------------------------------------------------
 def _memory(stack: FaultStack) -> dict[str, float]:
-    return {k: stack.rss_mb(k) for k in stack.procs if stack.alive(k)}
+    """RSS of each node process [MiB] by its label (composed: hand_node, once)."""
+    return {label: stack.rss_mb(k) for label, k in stack.processes().items() if stack.alive(k)}
 
 
 def _check_memory(stack: FaultStack, out: Outcome, before: dict[str, float],
@@ -1138,6 +1155,8 @@ def malformed_messages(rng: random.Random, stack: FaultStack) -> Iterable[tuple[
     ]
     if stack.with_grasp and stack.alive("grasp"):  # the grasp controller's inputs
         makers.append((stack.joint_states_pub, joints))
+        # composed: the grasp controller takes its forces from the driver's sensor thread and
+        # has no finger_N/force subscription; the garbage is still sent (nobody may take it)
         makers += [(pub, force) for pub in stack.force_pubs]
     while True:
         for pub, make in makers:
@@ -1243,28 +1262,44 @@ def _same(a: Any, b: Any) -> bool:
 
 
 # -- killing nodes -------------------------------------------------------------------------------
+#: Why the scenarios that kill one node alone do not run on the composed layout.
+KINEMATICS_IN_HAND_NODE = ("kinematics runs inside hand_node with the driver and the grasp "
+                           "controller: it cannot be killed or restarted alone (kill_driver_* "
+                           "kill hand_node)")
+GRASP_IN_HAND_NODE = ("the grasp controller runs inside hand_node, attached to the driver: it "
+                      "cannot be killed or restarted alone (grasp_kill_driver kills hand_node "
+                      "mid-grasp)")
+
+
 def _kill(stack: FaultStack, out: Outcome, key: str, sig: int) -> tuple[float, int | None]:
-    stack.expected_down.add(key)
+    """Signal ``key``'s process (hand_node in the composed layout: every node) and wait for
+    its exit; after SIGTERM it must exit 0 within 5 s."""
+    stack.expect_down(key)
     proc = stack.procs[key]
+    what = stack.label(key)
     t_kill = time.monotonic()
     proc.signal(sig)
     try:
-        wait_for(lambda: not proc.alive(), 10.0, f"{key} to exit after {sig!r}")
+        wait_for(lambda: not proc.alive(), 10.0, f"{what} to exit after {sig!r}")
     except TimeoutError:
-        out.check(False, f"{key} still running 10 s after {signal.Signals(sig).name}")
+        out.check(False, f"{what} still running 10 s after {signal.Signals(sig).name}")
         proc.stop()
     code = proc.popen.poll()
     took = time.monotonic() - t_kill
     if sig == signal.SIGTERM:
         # run_node stops on a flag (no exception thrown into rclpy): a clean 0, every time
-        out.check(code == 0, f"{key} exited with {code} after SIGTERM (expected a clean 0)")
-        out.check(took <= 5.0, f"{key} needed {took:.1f} s to stop on SIGTERM")
+        out.check(code == 0, f"{what} exited with {code} after SIGTERM (expected a clean 0)")
+        out.check(took <= 5.0, f"{what} needed {took:.1f} s to stop on SIGTERM")
+    out.note(f"{what} exited with {code} {took:.2f} s after {signal.Signals(sig).name}")
     return t_kill, code
 
 
 def _others_alive(stack: FaultStack, out: Outcome, key: str) -> None:
+    """Every node that does not share ``key``'s process still runs (in the composed layout
+    there is none: hand_node is every node)."""
+    gone = stack.sharing(key)
     for other in stack.procs:
-        if other != key:
+        if other not in gone:
             out.check(stack.alive(other), f"{other} died when {key} was killed")
 
 
@@ -1323,7 +1358,9 @@ def _kill_kinematics(stack: FaultStack, d: Durations, out: Outcome, sig: int) ->
           (relax_on_shutdown); kinematics and grasp_controller keep running; the restarted
           driver holds every servo where it is (its first goals equal the re-read positions,
           torque on) and commands work again. Recovery = restart to the first joint_states
-          (process start-up included).""", kills=("driver",))
+          (process start-up included). Composed layout: the driver is hand_node, so
+          SIGTERM stops all three nodes (exit 0, servos relaxed) and the restart is hand_node's
+          (no other process to keep running).""", kills=("driver",))
 def kill_driver_term(stack: FaultStack, d: Durations, out: Outcome) -> None:
     _kill_driver(stack, d, out, signal.SIGTERM)
 
@@ -1331,7 +1368,8 @@ def kill_driver_term(stack: FaultStack, d: Durations, out: Outcome) -> None:
 @scenario("kill_driver_kill", "SIGKILL of the driver, then a restart",
           """The servos keep torque and hold their last goals (nothing moves); the other nodes
           keep running; the restarted driver reopens the port the dead one held, holds every
-          servo where it is (first goals = re-read positions) and commands work again.""",
+          servo where it is (first goals = re-read positions) and commands work again.
+          Composed layout: SIGKILL of hand_node (all three nodes), then its restart.""",
           kills=("driver",))
 def kill_driver_kill(stack: FaultStack, d: Durations, out: Outcome) -> None:
     _kill_driver(stack, d, out, signal.SIGKILL)
@@ -1339,14 +1377,16 @@ def kill_driver_kill(stack: FaultStack, d: Durations, out: Outcome) -> None:
 
 @scenario("kill_kinematics_term", "SIGTERM of the kinematics node, then a restart",
           """It exits cleanly (code 0); the driver keeps its bus cycle and publishing; after
-          the restart palm commands reach the bus again.""", kills=("kinematics",))
+          the restart palm commands reach the bus again.""", kills=("kinematics",),
+          composed=KINEMATICS_IN_HAND_NODE)
 def kill_kinematics_term(stack: FaultStack, d: Durations, out: Outcome) -> None:
     _kill_kinematics(stack, d, out, signal.SIGTERM)
 
 
 @scenario("kill_kinematics_kill", "SIGKILL of the kinematics node, then a restart",
           """The driver keeps its bus cycle and publishing; after the restart palm commands
-          reach the bus again.""", kills=("kinematics",))
+          reach the bus again.""", kills=("kinematics",),
+          composed=KINEMATICS_IN_HAND_NODE)
 def kill_kinematics_kill(stack: FaultStack, d: Durations, out: Outcome) -> None:
     _kill_kinematics(stack, d, out, signal.SIGKILL)
 
@@ -1477,8 +1517,8 @@ def _combined_soak(stack: FaultStack, d: Durations, out: Outcome) -> None:
                     out.recovered(first_force_after(stack, t, 5.0), RECONNECT_LIMIT_S,
                                   "glitch (sensor)")
                 time.sleep(rng.uniform(0.5, 1.5))
-                for key in stack.procs:
-                    out.check(stack.alive(key), f"{key} died during the soak")
+                for label, key in stack.processes().items():
+                    out.check(stack.alive(key), f"{label} died during the soak")
             stack.control("servo_corrupt", fraction=0.0)
             stack.control("sensor_corrupt", fraction=0.0)
             streams.stop()
@@ -1763,14 +1803,15 @@ def _kill_grasp(stack: FaultStack, d: Durations, out: Outcome, sig: int) -> None
           """It exits cleanly; the fingers keep holding (torque on, nothing moves); the driver
           and kinematics keep running; the restarted controller starts idle and writes no
           finger goal until asked; release then opens the hand.""", grasp=True,
-          kills=("grasp",))
+          kills=("grasp",), composed=GRASP_IN_HAND_NODE)
 def grasp_kill_term(stack: FaultStack, d: Durations, out: Outcome) -> None:
     _kill_grasp(stack, d, out, signal.SIGTERM)
 
 
 @scenario("grasp_kill_kill", "SIGKILL of grasp_controller mid-grasp, then a restart",
           """As for SIGTERM: the fingers hold, the other nodes run on, the restarted
-          controller is idle and moves nothing until asked.""", grasp=True, kills=("grasp",))
+          controller is idle and moves nothing until asked.""", grasp=True, kills=("grasp",),
+          composed=GRASP_IN_HAND_NODE)
 def grasp_kill_kill(stack: FaultStack, d: Durations, out: Outcome) -> None:
     _kill_grasp(stack, d, out, signal.SIGKILL)
 
@@ -1778,8 +1819,9 @@ def grasp_kill_kill(stack: FaultStack, d: Durations, out: Outcome) -> None:
 @scenario("grasp_kill_driver", "SIGKILL of the driver mid-grasp, then a restart",
           """The servos keep holding the object (torque on, last goals); the grasp controller
           sees the joint states stop and goes to fault; the restarted driver holds the
-          re-read positions; the force does not rise; release works.""", grasp=True,
-          kills=("driver",), quick=False)
+          re-read positions; the force does not rise; release works. Composed layout: the
+          grasp controller dies with hand_node and the restarted one starts idle (it must not
+          move the fingers until asked).""", grasp=True, kills=("driver",), quick=False)
 def grasp_kill_driver(stack: FaultStack, d: Durations, out: Outcome) -> None:
     if not _grasp_guard(stack, out):
         return
@@ -1793,8 +1835,10 @@ def grasp_kill_driver(stack: FaultStack, d: Durations, out: Outcome) -> None:
         out.recovered(first_joints_after(stack, t, 30.0), None, "driver restart")
         check_first_goals_reread(stack, out, t, "after the restart")
 
+    # separate: the grasp controller outlives the driver and sees the joint states stop;
+    # composed: it dies with hand_node, and the restarted one is idle (a new controller)
     _grasp_fault(stack, out, restart, back, "driver killed", outage=0.5,
-                 allowed=frozenset({"fault"}))
+                 allowed=frozenset({"idle"} if stack.composed else {"fault"}))
 
 
 # -- running -------------------------------------------------------------------------------------
@@ -1803,6 +1847,9 @@ def run_scenario(stack: FaultStack, sc: Scenario, d: Durations) -> Outcome:
     out = Outcome(sc.key, sc.fault)
     if sc.grasp and not (grasp_installed() and stack.with_grasp):
         out.skipped = GRASP_MISSING
+        return out
+    if stack.composed and sc.composed:
+        out.skipped = f"composed layout: {sc.composed}"
         return out
     if stack.broken:
         stack.restart()
@@ -1821,7 +1868,7 @@ def run_scenario(stack: FaultStack, sc: Scenario, d: Durations) -> Outcome:
         return out
     for key in sc.kills:
         if not stack.alive(key):
-            out.failures.append(f"{key} was not restarted")
+            out.failures.append(f"{stack.label(key)} was not restarted")
             stack.start_node(key)
     try:
         stack.wait_ready(8.0)
@@ -1881,6 +1928,8 @@ def docs_table() -> str:
         where = "quick + soak" if s.quick else "soak"
         if s.grasp:
             where += " (grasp)"
+        if s.composed:
+            where += ", separate layout only"
         lines.append(f"| `{s.key}` | {s.fault} | {s.must} | {where} |")
     return "\n".join(lines)
 
