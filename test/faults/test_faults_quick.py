@@ -1,7 +1,10 @@
 """The quick fault subset (part of ``make test``): every scenario with short durations.
 
 Each scenario runs against the whole stack (hardware_sim, driver, kinematics and, once
-installed, grasp_controller); see ``docs/faults.md`` for what each must show.
+installed, grasp_controller) on both layouts (the ``fault_stack`` fixture's parameter:
+``separate``, three processes, then ``composed``, hand_node); on composed the scenarios that
+kill one node alone are skipped with the reason.  See ``docs/faults.md`` for what each must
+show.
 """
 
 from __future__ import annotations
