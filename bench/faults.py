@@ -4,7 +4,11 @@ Starts hardware_sim (servo EEPROM limits = the configured limits), the driver, t
 node and (when installed) the grasp controller from install/, runs every scenario of
 ``test/faults/scenarios.py`` (the same code the tests run) and prints one row per fault:
 survived, recovery time, commands lost, limit violations; failed checks and notes follow.
-The last line is::
+``--layouts`` chooses the layouts of the hand, run one after the other (default both):
+``separate`` (driver_node, kinematics_node, grasp_node) and ``composed`` (hand_node, the
+default deployment; scenarios that kill one node alone are skipped there).  Each layout
+prints its table; then a comparison (one row per scenario, one column per layout) and one
+line per layout, ``bench faults (LAYOUT): ...``.  The last line is for all layouts together::
 
     bench faults: scenarios=N survived=N limit_violations=0 max_recovery_s=...
 
@@ -13,6 +17,7 @@ The last line is::
 restarted nodes include the process start-up.  Exits 1 if a fault was not survived.
 
     .venv/bin/python bench/faults.py [--quick] [--only servo_replug,flood] [--verbose]
+        [--layouts separate,composed]
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ sys.path.insert(0, str(ROOT / "test"))
 from faults.scenarios import (  # noqa: E402
     FULL,
     QUICK,
+    Outcome,
+    Scenario,
     docs_table,
     run_scenario,
     selected,
@@ -41,7 +48,61 @@ from faults.scenarios import (  # noqa: E402
 )
 from faults.stackctl import FaultStack, sigterm_as_interrupt  # noqa: E402
 
-from bricard_hand_driver.stack import isolate_ros_domain  # noqa: E402
+from bricard_hand_driver.stack import LAYOUTS, isolate_ros_domain  # noqa: E402
+
+DEFAULT_LAYOUTS = ("separate", "composed")
+
+
+def run_layout(layout: str, chosen: list[Scenario], durations: object, base: Path,
+               verbose: bool) -> list[Outcome]:
+    """Every chosen scenario on one stack of ``layout``; prints as it goes."""
+    stack = FaultStack(base / layout, layout=layout)
+    t0 = time.monotonic()
+    outcomes = []
+    try:
+        stack.start()
+        print(f"== {layout}: {len(chosen)} scenarios, {durations.name} durations, stack up in "
+              f"{time.monotonic() - t0:.1f} s", flush=True)
+        for sc in chosen:
+            out = run_scenario(stack, sc, durations)
+            outcomes.append(out)
+            verdict = f"skipped: {out.skipped}" if out.skipped else (
+                "survived" if out.survived else "NOT SURVIVED")
+            print(f"-- {sc.key}: {verdict} ({out.elapsed_s:.1f} s)", flush=True)
+            for line in out.failures:
+                print(f"     FAIL {line}", flush=True)
+            if verbose or out.failures:
+                for line in out.notes:
+                    print(f"     note {line}", flush=True)
+    finally:
+        stack.stop()
+    print()
+    print(f"== {layout}")
+    print(table(outcomes))
+    print(f"{layout}: {time.monotonic() - t0:.0f} s", flush=True)
+    print()
+    return outcomes
+
+
+def comparison(results: dict[str, list[Outcome]]) -> str:
+    """One row per scenario, one column per layout: survived and recovery time."""
+    layouts = list(results)
+    keys = list(dict.fromkeys(o.key for outs in results.values() for o in outs))
+    cell: dict[tuple[str, str], str] = {}
+    for layout, outs in results.items():
+        for o in outs:
+            if o.skipped:
+                cell[(o.key, layout)] = "skipped"
+            else:
+                rec = "-" if o.recovery_s is None else f"{o.recovery_s:.3f} s"
+                cell[(o.key, layout)] = f"{'yes' if o.survived else 'NO'} {rec}"
+    rows = [("scenario", *layouts)] + [(k, *(cell.get((k, lay), "-") for lay in layouts))
+                                       for k in keys]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+             for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
 
 
 def main() -> int:
@@ -52,7 +113,14 @@ def main() -> int:
     parser.add_argument("--keep", action="store_true", help="keep the node logs (path printed)")
     parser.add_argument("--docs", action="store_true",
                         help="print the scenario table for docs/faults.md and exit")
+    parser.add_argument("--layouts", default=",".join(DEFAULT_LAYOUTS),
+                        help="comma-separated layouts, run one after the other "
+                        f"({', '.join(LAYOUTS)}; default {','.join(DEFAULT_LAYOUTS)})")
     args = parser.parse_args()
+    layouts = [x.strip() for x in args.layouts.split(",") if x.strip()]
+    if not layouts or set(layouts) - set(LAYOUTS):
+        print(f"--layouts {args.layouts!r}: from {', '.join(LAYOUTS)}", file=sys.stderr)
+        return 2
     isolate_ros_domain()  # before any node starts
     if args.docs:
         print(docs_table())
@@ -68,34 +136,25 @@ def main() -> int:
             return 2
     tmp = None if args.keep else tempfile.TemporaryDirectory(prefix="bench-faults-")
     base = Path(tmp.name if tmp else tempfile.mkdtemp(prefix="bench-faults-"))
-    stack = FaultStack(base)
     t0 = time.monotonic()
-    outcomes = []
+    results: dict[str, list[Outcome]] = {}
     with sigterm_as_interrupt():  # a terminated bench still stops its nodes
         try:
-            stack.start()
-            print(f"== {len(chosen)} scenarios, {durations.name} durations, stack up in "
-                  f"{time.monotonic() - t0:.1f} s", flush=True)
-            for sc in chosen:
-                out = run_scenario(stack, sc, durations)
-                outcomes.append(out)
-                verdict = f"skipped: {out.skipped}" if out.skipped else (
-                    "survived" if out.survived else "NOT SURVIVED")
-                print(f"-- {sc.key}: {verdict} ({out.elapsed_s:.1f} s)", flush=True)
-                for line in out.failures:
-                    print(f"     FAIL {line}", flush=True)
-                if args.verbose or out.failures:
-                    for line in out.notes:
-                        print(f"     note {line}", flush=True)
+            for layout in layouts:  # one stack at a time: the same domain and namespace
+                results[layout] = run_layout(layout, chosen, durations, base, args.verbose)
         finally:
-            stack.stop()
             if tmp is None:
                 print(f"logs kept in {base}")
             else:
                 tmp.cleanup()
-    print()
-    print(table(outcomes))
+    if len(results) > 1:
+        print("== comparison (survived, worst recovery)")
+        print(comparison(results))
+        print()
     print(f"total {time.monotonic() - t0:.0f} s")
+    for layout, outs in results.items():
+        print(summary(outs).replace("bench faults:", f"bench faults ({layout}):", 1))
+    outcomes = [o for outs in results.values() for o in outs]
     print(summary(outcomes))
     ran = [o for o in outcomes if not o.skipped]
     return 0 if all(o.survived for o in ran) else 1
