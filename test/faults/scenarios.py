@@ -1834,6 +1834,22 @@ def grasp_kill_driver(stack: FaultStack, d: Durations, out: Outcome) -> None:
         stack.start_node("driver")
         out.recovered(first_joints_after(stack, t, 30.0), None, "driver restart")
         check_first_goals_reread(stack, out, t, "after the restart")
+        if stack.composed:
+            # the new controller's latched grasp/state reaches this client some seconds
+            # after the process is up (measured 3 s: DDS repairs the first, missed sample
+            # of a transient-local writer on its next heartbeat); wait for it, like the
+            # restart of grasp_node in grasp_kill_*, before the state is judged
+            seen = _wait_grasp(stack, {"idle"}, 30.0)
+            out.recovered(time.monotonic() - t if seen else None, None,
+                          "hand_node restart to grasp/state idle")
+            time.sleep(0.5)
+            # the driver's reconnect hold is each finger's first goal; nothing may follow
+            # from the new controller until it is asked
+            goals = [g for g in stack.goals(since=t) if g[1] in FINGER_IDS]
+            first = {sid: next((g for g in goals if g[1] == sid), None) for sid in FINGER_IDS}
+            moved = [g for g in goals if g is not first[g[1]]]
+            out.check(not moved, "the restarted grasp controller moved the fingers "
+                      f"(t, id, ticks): {moved[:3]}")
 
     # separate: the grasp controller outlives the driver and sees the joint states stop;
     # composed: it dies with hand_node, and the restarted one is idle (a new controller)
