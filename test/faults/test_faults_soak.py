@@ -1,7 +1,8 @@
 """The full fault soak (``--run-slow``): every scenario with the issue's durations.
 
 60 s of corruption, a 30 s flood at 1 kHz, 10^4 malformed messages, three outage lengths,
-and 60 s of random combined faults.  About 6 minutes on 2 cores.
+and 60 s of random combined faults, on both layouts (the fixture's parameter).  About 6
+minutes per layout on 2 cores.
 """
 
 from __future__ import annotations
