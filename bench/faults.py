@@ -48,7 +48,7 @@ from faults.scenarios import (  # noqa: E402
 )
 from faults.stackctl import FaultStack, sigterm_as_interrupt  # noqa: E402
 
-from bricard_hand_driver.stack import LAYOUTS, isolate_ros_domain  # noqa: E402
+from bricard_hand_driver.stack import LAYOUTS, isolate_ros_domain, layouts_arg  # noqa: E402
 
 DEFAULT_LAYOUTS = ("separate", "composed")
 
@@ -113,14 +113,11 @@ def main() -> int:
     parser.add_argument("--keep", action="store_true", help="keep the node logs (path printed)")
     parser.add_argument("--docs", action="store_true",
                         help="print the scenario table for docs/faults.md and exit")
-    parser.add_argument("--layouts", default=",".join(DEFAULT_LAYOUTS),
+    parser.add_argument("--layouts", type=layouts_arg, default=list(DEFAULT_LAYOUTS),
                         help="comma-separated layouts, run one after the other "
                         f"({', '.join(LAYOUTS)}; default {','.join(DEFAULT_LAYOUTS)})")
     args = parser.parse_args()
-    layouts = [x.strip() for x in args.layouts.split(",") if x.strip()]
-    if not layouts or set(layouts) - set(LAYOUTS):
-        print(f"--layouts {args.layouts!r}: from {', '.join(LAYOUTS)}", file=sys.stderr)
-        return 2
+    layouts = args.layouts
     isolate_ros_domain()  # before any node starts
     if args.docs:
         print(docs_table())

@@ -1155,8 +1155,9 @@ def malformed_messages(rng: random.Random, stack: FaultStack) -> Iterable[tuple[
     ]
     if stack.with_grasp and stack.alive("grasp"):  # the grasp controller's inputs
         makers.append((stack.joint_states_pub, joints))
-        # composed: the grasp controller takes its forces from the driver's sensor thread and
-        # has no finger_N/force subscription; the garbage is still sent (nobody may take it)
+        # composed: the attached grasp controller takes its forces and joint readings from
+        # the driver's threads and subscribes to neither topic; the garbage is still sent
+        # (no node may take it), but there it exercises only the topics' other readers
         makers += [(pub, force) for pub in stack.force_pubs]
     while True:
         for pub, make in makers:
