@@ -264,22 +264,35 @@ class CommandStreams:
         return sum(1 for v in self.sent.values() for t, _ in v if since <= t <= until)
 
     def lost(self, goals: Sequence[tuple[float, int, int]], since: float = -math.inf,
-             until: float = math.inf, window: float = 0.5) -> int:
-        """Commands sent in [since, until] whose goal never reached the bus within ``window``."""
+             until: float = math.inf, window: float = 0.5, superseded_ok: bool = False) -> int:
+        """Commands sent in [since, until] whose goal never reached the bus within ``window``.
+
+        With ``superseded_ok``, a command overtaken by a newer one of the same stream that
+        did reach the bus within ``window`` of it is not lost: the driver hands goals that
+        arrive during a bus read over to the bus thread, newest per servo, so when one read
+        outlasts a command period (a silent servo's timeouts) only the newest goes out.
+        """
         missing = 0
         for sid, sent in self.sent.items():
             queues: dict[int, deque[float]] = defaultdict(deque)
             for t, i, ticks in goals:
                 if i == sid:
                     queues[ticks].append(t)
+            written = []
             for t, ticks in sent:
                 q = queues[ticks]
                 while q and q[0] < t - 0.002:
                     q.popleft()
-                if q and q[0] <= t + window:
+                written.append(bool(q) and q[0] <= t + window)
+                if written[-1]:
                     q.popleft()
-                elif since <= t <= until:
-                    missing += 1
+            for k, (t, _) in enumerate(sent):
+                if written[k] or not since <= t <= until:
+                    continue
+                if superseded_ok and any(written[j] for j in range(k + 1, len(sent))
+                                         if sent[j][0] <= t + window):
+                    continue
+                missing += 1
         return missing
 
 
@@ -856,12 +869,14 @@ def _silent(stack: FaultStack, out: Outcome, sid: int) -> None:
         written = [g for g in group_goals if hold_t is not None and g[0] > hold_t]
         out.check(not written, f"{len(written)} goals written to the {name.split('_')[0]} group "
                   f"while {name} was lost, e.g. {written[:3]}")
-    # the other group keeps working: every command sent while the servo was lost was applied
+    # The other group keeps working: every command sent while the servo was lost was applied,
+    # or overtaken by a newer one that was (the lost servo's timeouts stretch each bus read
+    # past a command period, and a goal handed over during a read is the newest per servo).
     other_stream = CommandStreams(stack)
     other_stream.sent = {k: v for k, v in streams.sent.items() if k in other}
-    lost_other = other_stream.lost(goals, since=lo, until=hi)
+    lost_other = other_stream.lost(goals, since=lo, until=hi, superseded_ok=True)
     out.check(lost_other == 0, f"{lost_other} commands to the other group were lost while "
-              f"{name} was silent")
+              f"{name} was silent (neither they nor a newer command reached the bus)")
     out.commands_lost = streams.lost(stack.goals(since=t_on - 1.0), since=t_on, until=t_end)
     check_late(stack, out, streams, goals, t_end, f"after {name} came back")
     out.check("refused" in stack.new_log_text({}).get("driver", ""),
