@@ -2,11 +2,14 @@
 
 The same three nodes (names, topics, services, parameters, parameter files) as
 ``driver_node``, ``kinematics_node`` and ``grasp_node``, spun by one executor, the way
-rclpy's composition examples run several nodes in a process.  Why: a contact travels
-fingertip force -> grasp controller -> finger goal -> bus, and between three processes
-that is two DDS deliveries, each waking another process on a shared CPU.  In one process
-Fast DDS hands the messages over in memory (its intra-process delivery), and the two hops
-cost a callback each.  ``bench/grasp.py --layouts separate,composed`` measures both.
+rclpy's composition examples run several nodes in a process, with the grasp controller
+attached to the driver (:meth:`GraspNode.attach_to_driver`) like a ros2_control controller
+in the hardware's loop: its readings come from the driver's sensor and bus threads and its
+finger goals go straight into the driver's goal path.  Why: between three processes a
+contact crosses two DDS deliveries, each waking another process on a shared CPU, and even
+in one process each topic hop costs an executor wake-up and Python callbacks.
+``bench/grasp.py`` measures both layouts side by side (contact -> reaction p99 5.5 ms here
+against 7.2 ms quiet, 8.4 against 36 ms under load).
 
 Use the three executables instead when a node must be restarted on its own (a crashed
 grasp controller then leaves the driver holding the hand).
