@@ -1544,7 +1544,20 @@ def _combined_soak(stack: FaultStack, d: Durations, out: Outcome) -> None:
         streams.stop()
         stack.clear_faults()
     out.commands_lost = streams.lost(watcher.records)
-    check_late(stack, out, streams, watcher.records, t_end, "after the soak", window=2.0)
+    # In the soak's last seconds its random faults still hold a group or unplug a port, so
+    # how many of those commands got through says little (seen: 12 % and 28 % missing in two
+    # runs of the same seeded sequence).  Once every fault is cleared, a fresh stream must.
+    late = streams.lost(watcher.records, since=t_end - 2.0, until=t_end)
+    out.note(f"{late} of {streams.count(t_end - 2.0, t_end)} commands of the soak's last 2 s "
+             "(faults still injected) did not reach the bus")
+    time.sleep(1.0)  # a port replugged by clear_faults reconnects; a silent servo answers
+    fresh = CommandStreams(stack, 100.0, steps=1000).start()
+    time.sleep(1.5)
+    fresh.stop()
+    t_fresh = time.monotonic()
+    time.sleep(0.6)
+    check_late(stack, out, fresh, stack.goals(since=t_fresh - 2.0), t_fresh,
+               "after the soak, its faults cleared", window=1.0)
     out.note("faults: " + ", ".join(f"{k} x{v}" for k, v in sorted(counts.items())))
     _check_memory(stack, out, before, d.memory_limit_mb)
 
