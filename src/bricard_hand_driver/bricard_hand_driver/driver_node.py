@@ -291,7 +291,8 @@ class DriverNode(LifecycleNode):
         """
         min_interval = 1.0 / self.p["force_rate"]
         last_publish = -float("inf")
-        pending: list[WrenchStamped] | None = None  # the newest sample, not yet published
+        # the newest sample, not yet published: its forces, stamp, and messages if built
+        pending: tuple[tuple[float, ...], Any, list[WrenchStamped] | None] | None = None
         while not self._cycle_stop.is_set():
             io = self.io
             if io is None:
@@ -308,20 +309,28 @@ class DriverNode(LifecycleNode):
                     pending = None
                     continue
                 if result.samples:  # stamped with their arrival
-                    stamp = self.get_clock().now().to_msg()
-                    pending = [converters.fingertip_force(force, frame, stamp) for frame, force
-                               in zip(self._frames, result.samples[-1].forces_n, strict=True)]
-                    self._notify_forces(pending)
+                    forces, stamp = result.samples[-1].forces_n, self.get_clock().now().to_msg()
+                    msgs = None
+                    if self._force_listeners:  # every sample; messages only for those
+                        msgs = self._force_msgs(forces, stamp)
+                        self._notify_forces(msgs)
+                    pending = (forces, stamp, msgs)
                 if pending is None or now - last_publish < min_interval:
                     continue
                 last_publish = now
-                for pub, msg in zip(self._force_pubs, pending, strict=True):
+                forces, stamp, msgs = pending
+                for pub, msg in zip(self._force_pubs, msgs or self._force_msgs(forces, stamp),
+                                    strict=True):
                     pub.publish(msg)
                 pending = None
             except Exception as exc:  # noqa: BLE001 - the stream must survive anything
                 self.get_logger().error(f"sensor stream failed: {exc!r}",
                                         throttle_duration_sec=1.0)
                 self._cycle_stop.wait(0.01)
+
+    def _force_msgs(self, forces: tuple[float, ...], stamp: Any) -> list[WrenchStamped]:
+        return [converters.fingertip_force(force, frame, stamp)
+                for frame, force in zip(self._frames, forces, strict=True)]
 
     def _notify_forces(self, msgs: list[WrenchStamped]) -> None:
         """Hand a sample to the in-process listeners; a failing one never stops the stream."""

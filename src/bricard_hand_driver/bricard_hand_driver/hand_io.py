@@ -311,12 +311,14 @@ class HandIO:
             raise GoalRejectedError("torque is off: enable it (torque_enable) first")
         if not self._servo_connected:
             raise GoalRejectedError("the servo bus is disconnected; waiting for it")
-        lost_groups = {self._groups[i] for i, n in self._names.items()
-                       if n in self.stats.lost_servos}
-        held = sorted({self._groups[i] for i in goals} & lost_groups)
+        held = sorted({self._groups[i] for i in goals} & self._lost_groups())
         if held:
             lost = ", ".join(sorted(self.stats.lost_servos))
             raise GoalRejectedError(f"no feedback from {lost}: the {'/'.join(held)} group is held")
+
+    def _lost_groups(self) -> set[str]:
+        """The servo groups held because one of their servos lost feedback."""
+        return {self._groups[i] for i, n in self._names.items() if n in self.stats.lost_servos}
 
     def _take_pending(self) -> dict[int, int]:
         """The goals handed over during the read, if they may still be written (servo lock)."""
@@ -326,8 +328,7 @@ class HandIO:
             return {}
         # Each servo group on its own: goals of a group held by a lost servo are dropped,
         # the other group's are still written (they were accepted from separate commands).
-        lost_groups = {self._groups[i] for i, n in self._names.items()
-                       if n in self.stats.lost_servos}
+        lost_groups = self._lost_groups()
         writable = {i: t for i, t in pending.items() if self._groups[i] not in lost_groups}
         if len(writable) < len(pending):
             self.stats.goals_rejected += 1
