@@ -75,6 +75,42 @@ def test_a_lost_servo_holds_its_whole_group(rig: tuple[HardwareSim, HandIO]) -> 
     assert io.set_targets({"finger_1": 0.1})
 
 
+def finger_goals(sim: HardwareSim, since: float) -> list[Any]:
+    """The goals written to finger_1 and finger_2 (ids 4, 5) since ``since``."""
+    time.sleep(0.05)  # the simulator logs what it has read
+    return [g for g in sim.command("servo_goal_log", since=since) if g[1] in (4, 5)]
+
+
+def test_a_lost_servo_holds_a_moving_group_where_it_is(
+        rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    for sid in (4, 5):  # pushed back harder than the servos can pull, as by an object
+        sim.command("servo_external_torque", id=sid, nm=-3.0)
+    io.set_targets({"finger_1": 1.2, "finger_2": 1.2})
+    far = io.hand.goal_ticks({"finger_1": 1.2})[4]
+    cycles(io, 3)
+    mark = time.monotonic()
+    sim.command("servo_silence", id=6, on=True)
+    cycles(io, 6)
+    assert "finger_3" in io.stats.lost_servos
+    holds = finger_goals(sim, mark)
+    assert {g[1] for g in holds} == {4, 5}
+    assert all(g[2] != far for g in holds)  # held where they are, short of their goal
+
+
+def test_a_lost_servo_writes_nothing_to_a_group_at_rest(
+        rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    cycles(io, 3)
+    mark = time.monotonic()
+    sim.command("servo_silence", id=6, on=True)
+    cycles(io, 6)
+    assert "finger_3" in io.stats.lost_servos
+    assert finger_goals(sim, mark) == []  # at their goals already: nothing to stop
+    with pytest.raises(GoalRejectedError, match="finger group is held"):
+        io.set_targets({"finger_1": 0.1})
+
+
 def test_holds_are_clamped_into_the_configured_limits(rig: tuple[HardwareSim, HandIO]) -> None:
     sim, io = rig
     limit = io.hand.by_name("palm_1").max_ticks

@@ -219,14 +219,21 @@ def ros_client_node(name: str = "bricard_client", namespace: str = NAMESPACE) ->
     node = rclpy.create_node(name, namespace=namespace, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.1)
+
+    thread = threading.Thread(target=spin, name=f"{name}-spin", daemon=True)
     thread.start()
     try:
         yield node
     finally:
-        # The spin thread ends before the node goes: destroyed under a wait in progress,
-        # its entities raise InvalidHandle in that thread (seen at the end of a session).
-        executor.shutdown()
+        # The spin thread ends before the executor and the node go: shut down under a wait
+        # in progress, its guard condition raised InvalidHandle in that thread.
+        stop.set()
         thread.join(timeout=10)
+        executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
