@@ -22,9 +22,10 @@ from bricard_hand_driver.sim.pty_link import PtyLink
 from bricard_hand_driver.sim.servo_bus_sim import SimulatedServoBus
 
 IDS = (1, 2, 3, 4, 5, 6)
-# Generous adapter margin: the simulator shares this process and a loaded 2-core machine.
+# Generous adapter margin: the simulator shares this process (and its GIL) and a loaded 2-core
+# machine; at 20 ms, scans and retries missed replies at a load of 10.
 # Tests about deadlines themselves use the default.
-MARGIN = 0.02
+MARGIN = 0.1
 
 
 class Sim:

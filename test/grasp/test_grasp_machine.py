@@ -23,6 +23,7 @@ from bricard_hand_driver.grasp import (
     GraspParams,
     GraspState,
 )
+from bricard_hand_driver.grasp.machine import TIMEOUT_CONFIRM_S
 
 P = GraspParams()  # defaults: open 0.0, closed 2.6 rad, target 2 N, contact 0.3 N x 3 samples
 DT = 0.01  # the node's cycle in these scripts (100 Hz)
@@ -533,12 +534,34 @@ def test_nothing_from_the_driver_for_the_link_timeout_faults() -> None:
     run = Run()
     t = to_closing(run)
     quiet = GraspInputs(inputs().fingers, 0.0, P.link_timeout_s + 0.01)
-    cmd = run.ctl.step(quiet, t + DT)
+    assert run.ctl.step(quiet, t + DT).state == "closing"  # one step alone judges nothing
+    later = GraspInputs(inputs().fingers, 0.0, P.link_timeout_s + 0.01 + DT)
+    cmd = run.ctl.step(later, t + 2 * DT)
     assert cmd.state == "fault" and "no readings from the driver" in (cmd.reason or "")
 
 
+def test_a_timeout_seen_on_one_late_step_only_is_no_fault() -> None:
+    # a busy host runs the step late: every stream looks old, and what arrived meanwhile is
+    # taken before the next step, which sees the streams fresh again
+    run = Run()
+    t = to_closing(run)
+    stale = inputs(fresh=False, age=P.sensor_timeout_s + 0.2)
+    quiet = GraspInputs(inputs().fingers, 0.0, P.link_timeout_s + 0.2)
+    for k, late in enumerate((stale, quiet)):
+        t0 = t + 2 * k * DT
+        assert run.ctl.step(late, t0 + DT).state == "closing"
+        assert run.ctl.step(inputs(age=0.0), t0 + DT + TIMEOUT_CONFIRM_S).state == "closing"
+    # seen again later, it starts over: a fault only once a later step confirms it
+    t += 4 * DT + TIMEOUT_CONFIRM_S
+    assert run.ctl.step(stale, t + DT).state == "closing"
+    assert run.ctl.step(stale, t + DT + TIMEOUT_CONFIRM_S / 2).state == "closing"
+    cmd = run.ctl.step(stale, t + DT + TIMEOUT_CONFIRM_S)
+    assert cmd.state == "fault" and "stale" in (cmd.reason or "")
+
+
 # -- faults ------------------------------------------------------------------------------------
-def test_stale_sensor_faults_and_freezes_goals_at_present_within_one_step() -> None:
+def test_stale_sensor_faults_and_freezes_goals_at_present_on_the_step_that_confirms_it(
+) -> None:
     run = Run()
     t = to_closing(run)
     present = (0.31, 0.29, 0.30)
@@ -546,9 +569,11 @@ def test_stale_sensor_faults_and_freezes_goals_at_present_within_one_step() -> N
     run.play(
         [
             Row(t + DT, inputs(angles=present), GraspState.CLOSING),
-            Row(t + 2 * DT, inputs(angles=present, fresh=False, age=0.15), GraspState.FAULT,
+            Row(t + 2 * DT, inputs(angles=present, fresh=False, age=0.15), GraspState.CLOSING,
+                no_goals),
+            Row(t + 3 * DT, inputs(angles=present, fresh=False, age=0.16), GraspState.FAULT,
                 goals_are(*present)),
-            Row(t + 3 * DT, inputs(angles=(0.5, 0.5, 0.5), fresh=False, age=0.16),
+            Row(t + 4 * DT, inputs(angles=(0.5, 0.5, 0.5), fresh=False, age=0.17),
                 GraspState.FAULT, no_goals),
         ]
     )
@@ -573,7 +598,8 @@ def test_silent_servo_faults_holding_its_last_known_position() -> None:
     t += DT
     silent = inputs(angles=(0.25, None, 0.25), responding=(True, False, True))
     run.play([Row(t + 0.05, silent, GraspState.CLOSING),
-              Row(t + 0.02 + P.servo_timeout_s, silent, GraspState.FAULT,
+              Row(t + 0.02 + P.servo_timeout_s, silent, GraspState.CLOSING),
+              Row(t + 0.02 + P.servo_timeout_s + TIMEOUT_CONFIRM_S, silent, GraspState.FAULT,
                   goals_are(0.25, 0.2, 0.25))])
     assert "finger_2 servo silent" in (run.commands[-1].reason or "")
     # while the servo stays silent, neither a grasp nor a release moves the fingers
@@ -772,6 +798,7 @@ def test_stop_while_a_fault_persists_keeps_the_fault() -> None:
     run = Run()
     to_closing(run)
     run.ctl.step(inputs(age=1.0), 1.0)
+    run.ctl.step(inputs(age=1.0), 1.0 + TIMEOUT_CONFIRM_S)
     assert run.state is GraspState.FAULT
     ok, msg = run.ctl.request_stop(1.01)
     assert ok and "fault persists" in msg

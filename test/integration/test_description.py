@@ -24,6 +24,8 @@ import pytest
 import yourdfpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
@@ -128,12 +130,31 @@ def hands(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hands]:
             for hand in built:
                 wait_for(lambda hand=hand: hand.state == "idle" and hand.palm and hand.forces,
                          40, f"{hand.namespace}: idle, palm/state and forces")
+                _relax_stream_timeouts(node, hand)
             yield h
     finally:
         for proc in reversed(procs):
             proc.stop()
         for sim in sims:
             sim.stop()
+
+
+#: The grasp controllers' stream timeouts in this module [s], at run time.  Two whole hands
+#: (eight processes) and this client share two cores here: at loads of 10-14 both hands'
+#: streams went quiet for 200-520 ms at once and the grasps faulted with no fault injected.
+#: What this module checks is that the hands stay apart; the fault suite judges the
+#: defaults (0.1-0.5 s) under load.
+STREAM_TIMEOUTS = {"sensor_timeout": 2.0, "servo_timeout": 2.0, "link_timeout_s": 3.0}
+
+
+def _relax_stream_timeouts(node: Any, hand: Hand) -> None:
+    client = node.create_client(SetParameters, f"{hand.namespace}/grasp_controller/set_parameters")
+    assert client.wait_for_service(timeout_sec=10)
+    request = SetParameters.Request(parameters=[
+        Parameter(name, value=value).to_parameter_msg() for name, value in STREAM_TIMEOUTS.items()])
+    future = client.call_async(request)
+    reply = wait_for(lambda: future.result() if future.done() else None, 10, "set_parameters")
+    assert all(r.successful for r in reply.results), [r.reason for r in reply.results]
 
 
 _DESCRIPTIONS: dict[str, list[str]] = {}

@@ -7,6 +7,7 @@ driver does; the simulator runs in this process (HardwareSim) or as ``hardware_s
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -24,6 +25,7 @@ from bricard_hand_driver.sensor.link import ForceSample, SensorLink
 from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.sim.hardware_sim import HardwareSim, main
 from bricard_hand_driver.sim.objects import OBJECTS
+from bricard_hand_driver.stack.processes import SIM_NICE, sim_args
 
 REPO = Path(__file__).resolve().parents[2]
 CALIBRATION = CalibrationConfig.from_parameters(
@@ -184,3 +186,38 @@ def test_the_command_line_places_an_object(tmp_path: Path) -> None:
     finally:
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=5.0) == 0
+
+
+def test_nice_sets_the_simulators_scheduling_niceness(tmp_path: Path) -> None:
+    # a higher niceness is allowed to anyone (the harness asks for a lower one, as root)
+    wanted = min(os.getpriority(os.PRIO_PROCESS, 0) + 3, 19)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bricard_hand_driver.sim.hardware_sim", "--no-sensor",
+         "--nice", str(wanted), "--dir", str(tmp_path)],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        json.loads(proc.stdout.readline())
+        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == wanted
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=5.0) == 0
+
+
+def test_a_niceness_out_of_range_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--nice", "30"]) == 2
+    assert "--nice takes -20..19, got 30" in capsys.readouterr().err
+
+
+def test_the_harness_raises_the_priority_of_the_light_simulators_only(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("BRICARD_SIM_PHYSICS", raising=False)
+    nice = ("--nice", str(SIM_NICE))
+    assert sim_args("--seed", "1")[-2:] == nice
+    assert sim_args("--physics", "planar")[-2:] == nice
+    assert "--nice" not in sim_args("--physics", "mujoco")
+    assert "--nice" not in sim_args("--sensor-firmware", "fw.elf")
+    assert sim_args("--nice", "0") == ("--nice", "0")
+    monkeypatch.setenv("BRICARD_SIM_PHYSICS", "mujoco")
+    assert sim_args() == ("--physics", "mujoco")

@@ -73,6 +73,10 @@ __all__ = [
 
 _MAX_DT_S = 0.1  # a step gap longer than this (a stalled node) is not integrated further
 _MAX_SAMPLE_DT_S = 0.05  # nor is a force sample standing for longer than this
+#: A stream timeout (servo, driver link, fingertip sensor) faults once it is still seen on a
+#: step this long [s] after the first that saw it: the streams' limits are 150-250 ms, so
+#: this adds little, and a step that ran late on a busy host judges nothing alone.
+TIMEOUT_CONFIRM_S = 0.01
 # Online stiffness estimate (see docs/grasp.md): a secant of force over present angle, taken
 # only while the finger advances, over at least this much travel ...
 _K_WINDOW_RAD = 0.01
@@ -279,6 +283,7 @@ class GraspMachine:
     fault_in_servos: bool = False  # it involves a servo or the driver (not only the sensor)
     palm_ref_m: float | None = None  # the palm height last seen to move
     palm_still_since: float | None = None  # when it last moved (None: palm height unknown)
+    timeout_seen_at: float | None = None  # the first step of a timeout not yet confirmed
 
 
 # -- helpers -----------------------------------------------------------------------------------
@@ -529,6 +534,16 @@ def _palm_settled(machine: GraspMachine, now: float) -> bool:
 def _fault_reason(
     machine: GraspMachine, inputs: GraspInputs, now: float, sensor: bool
 ) -> str | None:
+    """What is wrong with the hand's readings now (an error or a timeout), or None."""
+    found = _fault(machine, inputs, now, sensor)
+    return None if found is None else found[0]
+
+
+def _fault(
+    machine: GraspMachine, inputs: GraspInputs, now: float, sensor: bool
+) -> tuple[str, bool] | None:
+    """``(reason, timed_out)`` for what is wrong with the readings now, or None: an error
+    (a servo's error bits, a force that is not a number) or a stream silent too long."""
     params = machine.params
     # While preshaping or releasing, a stream not seen at all yet (a node just started, its
     # subscriptions still being matched, or a controller taking readings again after sleeping,
@@ -539,30 +554,30 @@ def _fault_reason(
     for i, (track, reading) in enumerate(zip(machine.fingers, inputs.fingers, strict=True)):
         bits = int(reading.error_bits) & params.error_mask
         if bits:
-            return f"finger_{i + 1} servo error 0x{bits:02X} ({_bits(bits)})"
+            return f"finger_{i + 1} servo error 0x{bits:02X} ({_bits(bits)})", False
         if waiting and track.present_a is None:
             continue
         if track.last_seen is not None and now - track.last_seen > params.servo_timeout_s:
             return (
                 f"finger_{i + 1} servo silent for {1000 * (now - track.last_seen):.0f} ms "
                 f"(limit {1000 * params.servo_timeout_s:.0f} ms)"
-            )
+            ), True
     link = inputs.link_age_s
     if not (waiting and link == math.inf) and (not _finite(link) or link > params.link_timeout_s):
         return (
             f"no readings from the driver for {1000 * link:.0f} ms "
             f"(limit {1000 * params.link_timeout_s:.0f} ms)"
-        )
+        ), True
     if sensor and not (waiting and inputs.sensor_age_s == math.inf):
         age = inputs.sensor_age_s
         if not _finite(age) or age > params.sensor_timeout_s:
             return (
                 f"fingertip sensor stream stale for {1000 * age:.0f} ms "
                 f"(limit {1000 * params.sensor_timeout_s:.0f} ms)"
-            )
+            ), True
         for i, reading in enumerate(inputs.fingers):
             if reading.force_fresh and not _finite(reading.force_n):
-                return f"finger_{i + 1} force reading {reading.force_n!r} is not a number"
+                return f"finger_{i + 1} force reading {reading.force_n!r} is not a number", False
     return None
 
 
@@ -1160,9 +1175,21 @@ def step(
     palm: str | None = None
     announce = machine.pending_entry
     if machine.state in ACTIVE_STATES:
-        fault = _fault_reason(
-            machine, inputs, now, sensor=machine.state is not GraspState.RELEASING
-        )
+        found = _fault(machine, inputs, now, sensor=machine.state is not GraspState.RELEASING)
+        fault = None if found is None else found[0]
+        if found is not None and found[1]:
+            # A timeout is a fault once a later step, TIMEOUT_CONFIRM_S on, still sees it.
+            # A step that runs after its process was not scheduled (a busy host) finds every
+            # stream old, with what arrived meanwhile still queued: rclpy's executor runs a
+            # due timer before the subscriptions waiting beside it, and the driver's sensor
+            # thread may not have read the board's bytes yet.  The next step has them.
+            seen = machine.timeout_seen_at
+            if seen is None or now - seen < TIMEOUT_CONFIRM_S:
+                fault = None
+            if seen is None:
+                machine = replace(machine, timeout_seen_at=now)
+        elif machine.timeout_seen_at is not None:
+            machine = replace(machine, timeout_seen_at=None)
         if fault is not None:
             in_servos = _fault_reason(machine, inputs, now, sensor=False) is not None
             machine, goals, palm = _go(machine, GraspState.FAULT, now, fault)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..sim.core import send_control
-from ..stack import NAMESPACE, Process, executable, workspace_root
+from ..stack import NAMESPACE, Process, executable, sim_args, workspace_root
 from .namespaces import NetBed
 
 #: Discovery settings of a host's ROS processes (ROS 2 Iron and later).
@@ -64,7 +64,7 @@ class AgentHandle:
 def start_sim_on(bed: NetBed, host: str, tmp: Path, *args: str) -> tuple[Process, dict[str, Any]]:
     """hardware_sim on ``host``; its ports (ptys and a control socket: files, any namespace)."""
     sim = bed.process(host, [str(executable("bricard_hand_driver", "hardware_sim")),
-                             "--dir", str(tmp), *args],
+                             "--dir", str(tmp), *sim_args(*args)],
                       tmp / "hardware_sim.log", unset=UNSET, stdout_pipe=True)
     return sim, sim.read_json_line(timeout=60.0)
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import tempfile
@@ -343,7 +344,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--record", action="store_true",
                         help="log every fingertip force change (world_force_log) and every "
                         "sample frame sent (sensor_sent_log), for latency benchmarks")
+    parser.add_argument("--nice", type=int, default=None, metavar="N",
+                        help="run at scheduling niceness N (-20..19; below the current one "
+                        "needs root or CAP_SYS_NICE, else a warning and the host's default): "
+                        "the stand-in hardware then answers on time on a busy host, as a "
+                        "servo or a board would, while the nodes under test share the CPU")
     return parser
+
+
+def _set_niceness(nice: int) -> None:
+    """Niceness of this process, before any thread starts (on Linux it is per thread, and
+    threads inherit it); a warning, not an error, where the host does not allow it."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as exc:
+        print(f"hardware_sim: --nice {nice} not applied ({exc.strerror}): the simulator "
+              f"runs at niceness {os.getpriority(os.PRIO_PROCESS, 0)}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -405,6 +421,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"hardware_sim: --connected takes slots 0..{len(ids) - 1} (positions in "
                   f"--servo-ids), got {args.connected!r}", file=sys.stderr)
             return 2
+    if args.nice is not None:
+        if not -20 <= args.nice <= 19:
+            print(f"hardware_sim: --nice takes -20..19, got {args.nice}", file=sys.stderr)
+            return 2
+        _set_niceness(args.nice)
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
     try:

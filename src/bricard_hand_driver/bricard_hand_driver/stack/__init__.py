@@ -22,6 +22,7 @@ from .processes import (
     install_dir,
     layouts_arg,
     ros_client_node,
+    sim_args,
     start_hand,
     start_node,
     start_sim,
@@ -32,6 +33,6 @@ from .processes import (
 __all__ = [
     "LAYOUTS", "LOAD_ENV", "NAMESPACE", "WS_ENV", "CpuLoad", "Process", "cpu_load",
     "executable", "install_dir", "isolate_ros_domain", "layouts_arg", "load_from_env",
-    "prepare_environment", "ros_client_node", "start_hand", "start_node", "start_sim",
+    "prepare_environment", "ros_client_node", "sim_args", "start_hand", "start_node", "start_sim",
     "wait_for", "workspace_root",
 ]

@@ -121,15 +121,37 @@ class Process:
         return self.log_path.read_text(errors="replace")
 
 
+#: Niceness of the simulated hardware the harness starts (``hardware_sim --nice``): a servo
+#: or a board answers on time however busy the host is, so on a loaded machine the stand-in
+#: must not be what is late (seen: a simulator starved for 2-55 ms at a time during the
+#: malformed barrage at load 2 missed the driver's reply deadlines, and the driver rightly
+#: declared every servo lost).  The nodes under test keep the default priority.  Not for
+#: the MuJoCo world or the firmware emulator, whose stepping would take the CPU the nodes
+#: need: the planar world and the Python board cost little.
+SIM_NICE = -10
+
+
+def sim_args(*args: str) -> tuple[str, ...]:
+    """``args`` for hardware_sim with the harness's defaults: the physics from
+    ``BRICARD_SIM_PHYSICS`` unless ``args`` choose one, and :data:`SIM_NICE` unless the
+    simulator steps MuJoCo or emulates the firmware."""
+    physics = os.environ.get("BRICARD_SIM_PHYSICS", "")
+    if physics and "--physics" not in args and "--no-physics" not in args:
+        args = ("--physics", physics, *args)
+    chosen = args[args.index("--physics") + 1] if "--physics" in args[:-1] else "planar"
+    heavy = chosen == "mujoco" or any(a.startswith("--sensor-firmware") for a in args)
+    if not heavy and "--nice" not in args:
+        args = (*args, "--nice", str(SIM_NICE))
+    return args
+
+
 def start_sim(tmp: Path, *args: str) -> tuple[Process, dict[str, Any]]:
     """``hardware_sim`` in ``tmp``; returns the process and its ports.
 
     ``BRICARD_SIM_PHYSICS=mujoco`` in the environment runs every stack started here (the
     integration tests, the benches) in the MuJoCo world unless ``args`` choose one.
     """
-    physics = os.environ.get("BRICARD_SIM_PHYSICS", "")
-    if physics and "--physics" not in args and "--no-physics" not in args:
-        args = ("--physics", physics, *args)
+    args = sim_args(*args)
     sim = Process(
         [str(executable("bricard_hand_driver", "hardware_sim")), "--dir", str(tmp), *args],
         tmp / "hardware_sim.log",
