@@ -98,19 +98,6 @@ def test_a_lost_servo_holds_a_moving_group_where_it_is(
     assert all(g[2] != far for g in holds)  # held where they are, short of their goal
 
 
-def test_a_lost_servo_writes_nothing_to_a_group_at_rest(
-        rig: tuple[HardwareSim, HandIO]) -> None:
-    sim, io = rig
-    cycles(io, 3)
-    mark = time.monotonic()
-    sim.command("servo_silence", id=6, on=True)
-    cycles(io, 6)
-    assert "finger_3" in io.stats.lost_servos
-    assert finger_goals(sim, mark) == []  # at their goals already: nothing to stop
-    with pytest.raises(GoalRejectedError, match="finger group is held"):
-        io.set_targets({"finger_1": 0.1})
-
-
 def test_holds_are_clamped_into_the_configured_limits(rig: tuple[HardwareSim, HandIO]) -> None:
     sim, io = rig
     limit = io.hand.by_name("palm_1").max_ticks

@@ -526,19 +526,11 @@ class HandIO:
                 self.stats.lost_servos.add(name)
                 self.stats.last_error = f"feedback lost from {name}"
                 group = self._groups[sid]
-                # Loss of feedback stops motion: the group's other servos are held where
-                # they are.  One already at its goal is not moving; writing it again would
-                # be bus traffic that changes nothing (a simulator starved by a busy host
-                # makes every servo "lost" at once, the group at rest).
-                hold = {
-                    i: t
-                    for i, t in self._hold({
-                        i: g
-                        for i, g in self._present_ticks().items()
-                        if self._groups[i] == group and i != sid
-                    }).items()
-                    if self._goals.get(i) != t
-                }
+                hold = self._hold({
+                    i: g
+                    for i, g in self._present_ticks().items()
+                    if self._groups[i] == group and i != sid
+                })
                 if hold and self.active and self.torque_on:
                     self._goals.update(hold)
                     try:

@@ -352,11 +352,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+AUTOGROUP = Path("/proc/self/autogroup")
+
+
 def _set_niceness(nice: int) -> None:
     """Niceness of this process, before any thread starts (on Linux it is per thread, and
-    threads inherit it); a warning, not an error, where the host does not allow it."""
+    threads inherit it); a warning, not an error, where the host does not allow it.
+
+    With Linux's ``sched_autogroup`` the CPU is shared between sessions first and a thread's
+    niceness counts only inside its session: a simulator that leads its own session (the
+    harness starts every process so) sets its session's niceness too.  One started from a
+    shell leaves the shell's session alone."""
     try:
         os.setpriority(os.PRIO_PROCESS, 0, nice)
+        if os.getsid(0) == os.getpid() and AUTOGROUP.exists():
+            AUTOGROUP.write_text(str(nice))
     except OSError as exc:
         print(f"hardware_sim: --nice {nice} not applied ({exc.strerror}): the simulator "
               f"runs at niceness {os.getpriority(os.PRIO_PROCESS, 0)}", file=sys.stderr)

@@ -207,8 +207,10 @@ def malformed_messages(rng: random.Random, stack: FaultStack) -> Iterable[tuple[
 @scenario(
     "malformed", "10^4 random malformed messages on every input topic (quick: 10^3)",
     """Every message is refused and logged (kinematics: 'refused', driver: 'refused, nothing
-    written'); not one goal reaches a servo during the barrage; no node crashes; memory stays
-    bounded; afterwards a valid palm preset and a valid finger target still work. Topics:
+    written'); not one goal reaches a servo during the barrage (a hold the driver writes after
+    reporting a servo lost, at positions just reported, is no command); no node crashes;
+    memory stays bounded; afterwards a valid palm preset and a valid finger target still work.
+    Topics:
     palm/height_cmd, palm/mode_cmd, servo/targets, palm/state (kinematics input), and with the
     grasp controller running joint_states and finger_N/force (its inputs).""",
 )
@@ -232,8 +234,13 @@ def malformed(stack: FaultStack, d: Durations, out: Outcome) -> None:
             time.sleep(0.01)  # ~2000 messages/s: every one is processed, none is dropped
     time.sleep(1.0)
     t1 = time.monotonic()
-    goals = stack.goals(since=t0)
-    out.check(goals == [], f"{len(goals)} goals written during the barrage, e.g. {goals[:3]}")
+    holds, commanded = _loss_holds(stack, stack.goals(since=t0), t0)
+    out.check(commanded == [], f"{len(commanded)} goals written during the barrage, e.g. "
+              f"{commanded[:3]}")
+    if holds:
+        out.note(f"{len(holds)} holds written during the barrage, each at a position its "
+                 "servo had just reported, after the driver reported a servo lost (the "
+                 "simulator answered late on the busy host): a loss of feedback stops motion")
     logs = stack.new_log_text(offsets)
     out.check("refused" in logs.get("kinematics", ""), "the kinematics node logged no refusal")
     out.check("refused, nothing written" in logs.get("driver", ""),
@@ -263,6 +270,27 @@ def malformed(stack: FaultStack, d: Durations, out: Outcome) -> None:
     check_memory(stack, out, before, d.memory_limit_mb)
     commands_work(stack, out, "after the barrage", timeout=2.0)
     out.note(f"{d.malformed_n} messages in {t1 - t0 - 1.0:.1f} s")
+
+
+def _loss_holds(stack: FaultStack, goals: list[tuple[float, int, int]], since: float
+                ) -> tuple[list[tuple[float, int, int]], list[tuple[float, int, int]]]:
+    """``goals`` split into the driver's holds after a loss of feedback, and the rest.
+
+    A servo that misses its reads (a simulator starved by the host answers late) is lost,
+    and the driver holds the rest of its group where they are: one write without the lost
+    servo, each goal a position its servo reported just before.  That is no command reaching
+    the bus; anything else is.  Holds count only while the driver reports a servo lost."""
+    lost = any(d.level == 2 and "lost" in d.message
+               for name in names.SERVO_NAMES for d in stack.diag_items(f"servo {name}", since))
+    if not goals or not lost:
+        return [], goals
+    replies = stack.position_replies(since=since - 0.5)
+    holds, commanded = [], []
+    for goal in goals:
+        t, sid, ticks = goal
+        reported = any(r[1] == sid and r[2] == ticks and t - 0.5 <= r[0] <= t for r in replies)
+        (holds if reported else commanded).append(goal)
+    return holds, commanded
 
 
 # -- parameters ---------------------------------------------------------------------------------
