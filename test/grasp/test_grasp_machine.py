@@ -7,7 +7,9 @@ the commands.  No ROS, no clock, no sleeping: ``now`` is the row's time.
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -22,8 +24,10 @@ from bricard_hand_driver.grasp import (
     GraspInputs,
     GraspParams,
     GraspState,
+    Reply,
 )
 from bricard_hand_driver.grasp.machine import TIMEOUT_CONFIRM_S
+from bricard_hand_msgs_py import commands as reasons
 
 P = GraspParams()  # defaults: open 0.0, closed 2.6 rad, target 2 N, contact 0.3 N x 3 samples
 DT = 0.01  # the node's cycle in these scripts (100 Hz)
@@ -764,6 +768,55 @@ def test_grasp_refused_while_running_with_reason() -> None:
     assert not ok
     assert "already running" in msg and "closing" in msg
     assert run.state is GraspState.CLOSING
+
+
+def test_each_refusal_carries_its_reason_code() -> None:
+    """The node counts a refusal under ``reply.reason``, never under words of the message."""
+    accepted = GraspController(P).request_grasp(0.0)
+    assert accepted == (True, "grasp started: palm open") and accepted.reason is None
+    run = Run()
+    to_closing(run)
+    busy = run.ctl.request_grasp(0.9)
+    assert busy.reason == reasons.BUSY and not busy.ok and "already running" in busy.message
+    run.ctl.step(inputs(age=1.0), 1.0)
+    run.ctl.step(inputs(age=1.0), 1.0 + TIMEOUT_CONFIRM_S)
+    assert run.state is GraspState.FAULT
+    fault = run.ctl.request_grasp(1.02)
+    assert fault.reason == reasons.FAULT and "fault persists" in fault.message
+    stopped = run.ctl.request_stop(1.03)  # a stop is never refused, even while a fault persists
+    assert stopped.ok and stopped.reason is None and "fault persists" in stopped.message
+    # a servo fault that persists refuses a release too
+    run = Run()
+    t = to_closing(run)
+    silent = inputs(angles=(0.25, None, 0.25), responding=(True, False, True))
+    run.ctl.step(silent, t + 0.05)
+    run.ctl.step(silent, t + 0.05 + P.servo_timeout_s + TIMEOUT_CONFIRM_S)
+    run.ctl.step(silent, t + 0.06 + P.servo_timeout_s + TIMEOUT_CONFIRM_S)
+    assert run.state is GraspState.FAULT
+    release = run.ctl.request_release(t + 0.4)
+    assert release.reason == reasons.FAULT and "release refused: fault persists" in release.message
+    # parameters that went bad behind the constructor's back
+    ctl = GraspController(P)
+    bad = P.with_changes()
+    object.__setattr__(bad, "target_force_n", math.nan)
+    invalid = ctl.request_grasp(0.0, bad)
+    assert invalid.reason == reasons.INVALID and "invalid parameters" in invalid.message
+
+
+def test_a_reply_is_an_immutable_accepted_message_pair() -> None:
+    refused = Reply.refused(reasons.BUSY, "no")
+    ok, message = refused
+    assert (ok, message) == (False, "no") and refused[0] is False and refused.reason == "busy"
+    assert refused.refusal is not None and refused.refusal.reason == reasons.BUSY
+    assert Reply.accepted("yes").refusal is None
+    with pytest.raises(AttributeError):
+        refused.reason = reasons.FAULT  # type: ignore[misc]
+    with pytest.raises(ValueError, match="needs a reason"):
+        Reply(False, "no reason")
+    with pytest.raises(ValueError, match="needs a reason"):
+        Reply(True, "accepted", reasons.BUSY)
+    assert copy.copy(refused).reason == reasons.BUSY and pickle.loads(
+        pickle.dumps(refused)).reason == reasons.BUSY
 
 
 def test_grasp_accepted_again_from_empty_and_lost() -> None:

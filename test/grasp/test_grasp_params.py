@@ -7,7 +7,8 @@ from dataclasses import fields
 
 import pytest
 
-from bricard_hand_driver.grasp import PARAM_SPECS, GraspParams
+from bricard_hand_driver.grasp import PARAM_SPECS, GraspParams, GraspParamsError
+from bricard_hand_msgs_py import commands as reasons
 
 P = GraspParams()
 VECTORS = ("open_angles_rad", "closed_angles_rad")
@@ -105,3 +106,35 @@ def test_closing_direction_follows_the_limits() -> None:
     p = P.with_changes(open_angles_rad=(3.0, 0.0, 1.0), closed_angles_rad=(0.5, 2.0, 3.0))
     assert p.closing_signs == (-1, 1, 1)
     assert p.travels_rad == pytest.approx((2.5, 2.0, 2.0))
+
+
+@pytest.mark.parametrize(
+    ("changes", "code"),
+    [
+        ({"target_force_n": 40.0}, reasons.OUT_OF_RANGE),
+        ({"target_force_n": math.nan}, reasons.NOT_FINITE),
+        ({"target_force_n": -math.inf}, reasons.NOT_FINITE),
+        ({"target_force_n": "2.0"}, reasons.WRONG_TYPE),
+        ({"contact_samples": 2.5}, reasons.WRONG_TYPE),
+        ({"open_angles_rad": (math.nan, 0.0, 0.0)}, reasons.NOT_FINITE),
+        ({"open_angles_rad": (0.0, 0.0)}, reasons.WRONG_LENGTH),
+        ({"open_angles_rad": 0.0}, reasons.WRONG_TYPE),
+        ({"palm_mode": "sideways"}, reasons.INVALID),
+        ({"contact_threshold_n": 2.5}, reasons.INVALID),
+        ({"closed_angles_rad": (2.6, 2.6, 0.05)}, reasons.INVALID),
+    ],
+)
+def test_each_refusal_carries_the_reason_a_parameter_set_is_counted_under(
+    changes: dict[str, object], code: str
+) -> None:
+    """The node counts a refused set under ``.reason``, whatever the message's words."""
+    with pytest.raises(GraspParamsError) as err:
+        P.with_changes(**changes)
+    assert err.value.reason == code, str(err.value)
+    assert isinstance(err.value, ValueError)
+
+
+def test_unknown_names_are_refused_as_unknown() -> None:
+    with pytest.raises(GraspParamsError, match="unknown grasp parameter") as err:
+        GraspParams.from_mapping({"grip": 1.0})
+    assert err.value.reason == reasons.UNKNOWN_NAME

@@ -12,9 +12,16 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from bricard_hand_driver.grasp import FingerInput, GraspController, GraspInputs, GraspParams
+from bricard_hand_driver.grasp import (
+    FingerInput,
+    GraspController,
+    GraspInputs,
+    GraspParams,
+    Refusal,
+)
 from bricard_hand_driver.grasp import gripper_command as gc
 from bricard_hand_driver.grasp.machine import GraspState
+from bricard_hand_msgs_py import commands as reasons
 
 PARAMS = GraspParams(closed_angles_rad=(2.5, 2.5, 2.5), palm_still_s=0.0)
 RANGE_N = 15.0
@@ -65,24 +72,53 @@ class Plant:
 
 
 # -- goal-time checks --------------------------------------------------------------------------
-@pytest.mark.parametrize(("position", "effort", "words"), [
-    (math.nan, 2.0, "not a number"),
-    (1.0, math.nan, "max_effort nan"),
-    (1.0, 0.0, "> 0 N"),
-    (1.0, -1.0, "> 0 N"),
-    (1.0, 16.0, "above the fingertip sensors' range 15 N"),
-    (2.6, 2.0, "outside the finger limits"),
-    (-0.3, 2.0, "outside the finger limits"),
-    (0.07, 2.0, "outside the finger limits"),
-    (1.0, 0.2, "must exceed contact_threshold 0.3 N"),
-    (0.0, 0.0, "> 0 N"),
+@pytest.mark.parametrize(("position", "effort", "words", "code"), [
+    (math.nan, 2.0, "not a number", reasons.NOT_FINITE),
+    (math.inf, 2.0, "not a number", reasons.NOT_FINITE),
+    (1.0, math.nan, "max_effort nan", reasons.NOT_FINITE),
+    (1.0, -math.inf, "max_effort -inf", reasons.NOT_FINITE),
+    (1.0, 0.0, "> 0 N", reasons.OUT_OF_RANGE),
+    (1.0, -1.0, "> 0 N", reasons.OUT_OF_RANGE),
+    (1.0, 16.0, "above the fingertip sensors' range 15 N", reasons.OUT_OF_RANGE),
+    (2.6, 2.0, "outside the finger limits", reasons.OUT_OF_RANGE),
+    (-0.3, 2.0, "outside the finger limits", reasons.OUT_OF_RANGE),
+    (0.07, 2.0, "outside the finger limits", reasons.OUT_OF_RANGE),
+    (1.0, 0.2, "must exceed contact_threshold 0.3 N", reasons.OUT_OF_RANGE),
+    (0.0, 0.0, "> 0 N", reasons.OUT_OF_RANGE),
 ])
 def test_bad_goals_are_rejected_with_what_is_allowed(position: float, effort: float,
-                                                     words: str) -> None:
-    reason = gc.check_goal(gc.GripperGoal(position, effort), PARAMS, RANGE_N)
-    assert reason is not None and words in reason, reason
-    if "finger limits" in reason:
-        assert "0 (open) or 0.1..2.5 rad" in reason
+                                                     words: str, code: str) -> None:
+    refusal = gc.check_goal(gc.GripperGoal(position, effort), PARAMS, RANGE_N)
+    assert refusal is not None and words in refusal.message, refusal
+    assert refusal.reason == code, refusal
+    if "finger limits" in refusal.message:
+        assert "0 (open) or 0.1..2.5 rad" in refusal.message
+
+
+def test_a_goal_the_grasp_parameters_refuse_carries_their_reason() -> None:
+    """A goal inside the finger limits whose grasp parameters fail validation: the code comes
+    from the parameters (here the target force above its range), not from the words."""
+    params = PARAMS.with_changes(max_force_n=20.0)
+    refusal = gc.check_goal(gc.GripperGoal(1.0, 18.0), params, 20.0)
+    assert refusal is not None and "target_force_n=18.0 is outside" in refusal.message
+    assert refusal.reason == reasons.OUT_OF_RANGE
+
+
+def test_the_machine_refusing_a_goal_says_why_as_a_code() -> None:
+    """The dry run at goal time: a servo fault that persists refuses the goal as ``fault``."""
+    plant = Plant(contact=None)
+    plant.begin(2.5, 3.0)
+    for _ in range(5):
+        plant.step()
+    bad = tuple(FingerInput(0.0, True, a, error_bits=0x20) for a in plant.present)
+    plant.ctl.step(GraspInputs(bad, 0.0), plant.t)  # type: ignore[arg-type]
+    plant.ctl.step(GraspInputs(bad, 0.0), plant.t + DT)  # type: ignore[arg-type]
+    assert plant.ctl.state is GraspState.FAULT
+    for goal in (gc.GripperGoal(2.5, 3.0), gc.GripperGoal(0.0, 1.0)):
+        run, reply = gc.begin(plant.ctl, goal, PARAMS, plant.t + DT, dry_run=True)
+        assert run is None and not reply.ok and "fault persists" in reply.message
+        assert reply.reason == reasons.FAULT
+        assert reply.refusal == Refusal(reasons.FAULT, reply.message)
 
 
 @pytest.mark.parametrize(("position", "effort"), [(0.0, 1.0), (0.03, 5.0), (0.1, 0.5),

@@ -53,7 +53,7 @@ from std_srvs.srv import Trigger
 from bricard_hand_kinematics.description import check_prefix
 from bricard_hand_msgs_py import commands as reasons
 from bricard_hand_msgs_py import converters, names, qos
-from bricard_hand_msgs_py.commands import CommandCounter
+from bricard_hand_msgs_py.commands import CommandCounter, CommandRefusedError
 from bricard_hand_msgs_py.diagnostics import DiagnosticsPublisher
 from bricard_hand_msgs_py.params import Param, declare_all
 from bricard_hand_msgs_py.runtime import run_node
@@ -61,7 +61,7 @@ from bricard_hand_msgs_py.runtime import run_node
 from .controller_interface import BusCycle, FingertipSample, ServoGoals
 from .feetech.control_table import STS3215
 from .feetech.units import rad_to_ticks
-from .grasp import GraspController, GraspParams
+from .grasp import GraspController, GraspParams, Refusal, Reply
 from .grasp import gripper_command as gc
 from .grasp.input_tracker import InputTracker
 from .grasp.machine import ACTIVE_STATES, DORMANT_STATES
@@ -289,14 +289,26 @@ class GraspNode(Node):
             return None
         return f"no driver is subscribed to {names.SERVO_TARGETS} yet: try again shortly"
 
+    def _unready(self) -> Refusal | None:
+        """Whether finger goals would reach a driver now; refused as ``not ready`` if not."""
+        unready = self._targets_unready()
+        return None if unready is None else Refusal(reasons.NOT_READY, unready)
+
     # -- command counters ----------------------------------------------------------------------
     def _add_command_diagnostics(self, rate_hz: float) -> None:
-        """Count every request from outside (services, parameter sets) on /diagnostics."""
+        """Count every request from outside (services, parameter sets) on /diagnostics.
+
+        Each refusal is counted under the reason code it carries from where it was decided
+        (the grasp core, the parameter validation), never one read from its message.
+        """
         self.commands = CommandCounter(
             refused=(reasons.BUSY, reasons.FAULT, reasons.NOT_READY, reasons.INVALID,
                      reasons.OUT_OF_RANGE, reasons.NOT_FINITE, reasons.WRONG_TYPE,
-                     reasons.READ_ONLY, reasons.UNKNOWN_NAME),
+                     reasons.WRONG_LENGTH, reasons.READ_ONLY, reasons.UNKNOWN_NAME),
         )
+        # the reason code of the parameter set being refused by our on-set hook, for
+        # set_parameters_atomically to count (per thread: the hook runs inside that call)
+        self._param_refusal = threading.local()
         self.diagnostics = DiagnosticsPublisher(
             self, hardware_id=f"bricard_hand {self.get_namespace()}")  # names the hand
         self.diagnostics.add_command_counter(self.commands)
@@ -305,6 +317,7 @@ class GraspNode(Node):
     def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
         """Every parameter set from outside (both parameter services call this) is counted;
         the node's own sets at start-up do not come through here."""
+        self._param_refusal.reason = None
         try:
             result = super().set_parameters_atomically(parameter_list)
         except ParameterNotDeclaredException:
@@ -313,7 +326,8 @@ class GraspNode(Node):
         if result.successful:
             self.commands.accept()
         else:
-            self.commands.refuse(_parameter_refusal(result.reason))
+            ours = self._param_refusal.reason  # None: rclpy refused before our hook ran
+            self.commands.refuse(ours if ours is not None else _descriptor_refusal(result.reason))
         return result
 
     # -- parameters ----------------------------------------------------------------------------
@@ -333,6 +347,8 @@ class GraspNode(Node):
         try:
             new = self._to_grasp_params(current)
         except (ValueError, TypeError) as exc:
+            self._param_refusal.reason = (
+                exc.reason if isinstance(exc, CommandRefusedError) else reasons.INVALID)
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
@@ -466,12 +482,12 @@ class GraspNode(Node):
         self.get_logger().info(f"grasp state: {state}" + (f" ({reason})" if reason else ""))
 
     # -- services ------------------------------------------------------------------------------
-    def _reply(self, response: Trigger.Response, result: tuple[bool, str]) -> Trigger.Response:
-        response.success, response.message = result
-        if response.success:
+    def _reply(self, response: Trigger.Response, reply: Reply) -> Trigger.Response:
+        response.success, response.message = reply
+        if reply.reason is None:
             self.commands.accept()
         else:
-            self.commands.refuse(_service_refusal(response.message))
+            self.commands.refuse(reply.reason)
             self.get_logger().warning(f"request refused: {response.message}")
         self._step()  # the request's entry actions go out now, not at the next tick
         return response
@@ -479,9 +495,9 @@ class GraspNode(Node):
     def _on_grasp(self, _req: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         # The preshape goals go out once: published before the driver has discovered this
         # node (right after start-up) they would be lost and the grasp would time out.
-        unready = self._targets_unready()
+        unready = self._unready()
         if unready is not None:
-            return self._reply(response, (False, unready))
+            return self._reply(response, Reply.of(unready))
         with self._lock:
             self._set_listening(True)
             result = self.controller.request_grasp(time.monotonic(), self.params)
@@ -541,18 +557,16 @@ class GraspNode(Node):
         """Accept or reject at goal time, logging what was wrong and what is allowed."""
         goal = self._goal_of(request)
         with self._lock:
-            reason = gc.check_goal(goal, self.params, self._sensor_range)
-            if reason is None:
-                reason = self._targets_unready()
-            if reason is None:
-                run, message = gc.begin(self.controller, goal, self.params, time.monotonic(),
-                                        dry_run=True)
-                reason = None if run is not None else message
-        if reason is not None:
-            self.commands.refuse(_goal_refusal(reason))
+            refusal = gc.check_goal(goal, self.params, self._sensor_range) or self._unready()
+            if refusal is None:
+                _, reply = gc.begin(self.controller, goal, self.params, time.monotonic(),
+                                    dry_run=True)
+                refusal = reply.refusal
+        if refusal is not None:
+            self.commands.refuse(refusal.reason)
             self.get_logger().warning(
                 f"{names.GRIPPER_CMD} goal (position {goal.position!r} rad, max_effort "
-                f"{goal.max_effort!r} N) rejected: {reason}")
+                f"{goal.max_effort!r} N) rejected: {refusal.message}")
             return GoalResponse.REJECT
         self.commands.accept()
         return GoalResponse.ACCEPT
@@ -561,18 +575,18 @@ class GraspNode(Node):
         goal = self._goal_of(handle.request)
         with self._lock:
             self._set_listening(True)
-            run, message = gc.begin(self.controller, goal, self.params, time.monotonic())
+            run, reply = gc.begin(self.controller, goal, self.params, time.monotonic())
         entry = _GripperGoal(handle, run, Future())
         old, self._gripper_active = self._gripper_active, entry
         self._gripper_goals[bytes(handle.goal_id.uuid)] = entry
         if old is not None:
             self._end_goal(old, gc.Outcome.ABORTED, "pre-empted by a newer goal")
         if run is None:  # the machine changed its mind since goal time (a fault came)
-            self._end_goal(entry, gc.Outcome.ABORTED, message)
+            self._end_goal(entry, gc.Outcome.ABORTED, reply.message)
         else:
             self.get_logger().info(
                 f"{names.GRIPPER_CMD} goal: {run.kind.value} to {goal.position:g} rad at "
-                f"{goal.max_effort:g} N: {message}")
+                f"{goal.max_effort:g} N: {reply.message}")
             self._step()  # the entry actions go out now
             self._gripper_timer.reset()
         handle.execute()
@@ -652,39 +666,22 @@ def _gripper_msg(msg: Any, st: gc.GripperStatus) -> Any:
     return msg
 
 
-def _goal_refusal(reason: str) -> str:
-    """The counter reason of a rejected gripper_cmd goal (:func:`.grasp.gripper_command.check_goal`
-    words, or the machine's refusal)."""
-    if "not a number" in reason or reason.startswith(("max_effort nan", "max_effort inf",
-                                                       "max_effort -inf")):
-        return reasons.NOT_FINITE
-    if "outside" in reason or "above" in reason or "must" in reason:
-        return reasons.OUT_OF_RANGE
-    return _service_refusal(reason)
+def _descriptor_refusal(text: str) -> str:
+    """The counter reason of a parameter set refused by rclpy's own descriptor checks
+    (read-only, wrong type, outside a descriptor's range), read from rclpy's text.
 
-
-def _service_refusal(message: str) -> str:
-    """The counter reason of a refused grasp, release or grasp/stop request."""
-    if "already running" in message:
-        return reasons.BUSY
-    if "fault persists" in message:
-        return reasons.FAULT
-    if "try again" in message or "not active" in message:
-        return reasons.NOT_READY
-    return reasons.INVALID
-
-
-def _parameter_refusal(reason: str) -> str:
-    """The counter reason of a refused parameter set (rclpy's descriptor checks, or ours)."""
-    text = reason.lower()
-    if "read-only" in text or "read only" in text:
+    rclpy gives no code, only its ``SetParametersResult.reason`` ("Trying to set a read-only
+    parameter", "Wrong parameter type", "Parameter ... out of range", "... not a valid
+    step"), so this is the one place a reason is read from words; the grasp's own validation
+    carries its code (:class:`~.grasp.params.GraspParamsError`).
+    """
+    lowered = text.lower()
+    if "read-only" in lowered:
         return reasons.READ_ONLY
-    if "type" in text:
+    if "type" in lowered:
         return reasons.WRONG_TYPE
-    if "range" in text:
+    if "range" in lowered or "step" in lowered:
         return reasons.OUT_OF_RANGE
-    if "finite" in text or "nan" in text:
-        return reasons.NOT_FINITE
     return reasons.INVALID
 
 

@@ -13,7 +13,8 @@ from .machine import (
     request_stop,
     step,
 )
-from .params import PALM_MODES, PARAM_SPECS, GraspParams, ParamSpec
+from .params import PALM_MODES, PARAM_SPECS, GraspParams, GraspParamsError, ParamSpec
+from .refusal import Refusal, Reply
 
 __all__ = [
     "PALM_MODES",
@@ -24,8 +25,11 @@ __all__ = [
     "GraspInputs",
     "GraspMachine",
     "GraspParams",
+    "GraspParamsError",
     "GraspState",
     "ParamSpec",
+    "Refusal",
+    "Reply",
     "initial_machine",
     "request_grasp",
     "request_release",

@@ -32,6 +32,9 @@ import math
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
+from bricard_hand_msgs_py import commands as reasons
+from bricard_hand_msgs_py.commands import CommandRefusedError
+
 from .machine import (
     FingerMode,
     GraspController,
@@ -43,6 +46,7 @@ from .machine import (
     request_stop,
 )
 from .params import GraspParams
+from .refusal import Refusal, Reply
 
 __all__ = [
     "MIN_CLOSE_RAD",
@@ -126,63 +130,73 @@ def goal_params(goal: GripperGoal, params: GraspParams) -> GraspParams:
     )
 
 
-def check_goal(goal: GripperGoal, params: GraspParams, sensor_range_n: float) -> str | None:
-    """Why ``goal`` is rejected (None: it is acceptable), naming what is allowed."""
+def check_goal(goal: GripperGoal, params: GraspParams, sensor_range_n: float) -> Refusal | None:
+    """Why ``goal`` is rejected (None: it is acceptable), naming what is allowed, with the
+    reason code the rejection is counted under (``not finite``, ``out of range``...)."""
     most = min(params.travels_rad)
     limits = (f"0 (open) or {MIN_CLOSE_RAD:g}..{most:.3g} rad (closed_angles_rad; 0 = "
               "open_angles_rad)")
     if not math.isfinite(goal.position):
-        return f"position {goal.position!r} is not a number: allowed {limits}"
+        return Refusal(reasons.NOT_FINITE,
+                       f"position {goal.position!r} is not a number: allowed {limits}")
     if not math.isfinite(goal.max_effort) or goal.max_effort <= 0.0:
-        return (f"max_effort {goal.max_effort!r} N: must be a fingertip force > 0 N, at most "
-                f"the sensors' range {sensor_range_n:g} N")
+        return Refusal(
+            reasons.OUT_OF_RANGE if math.isfinite(goal.max_effort) else reasons.NOT_FINITE,
+            f"max_effort {goal.max_effort!r} N: must be a fingertip force > 0 N, at most "
+            f"the sensors' range {sensor_range_n:g} N")
     if goal.max_effort > sensor_range_n:
-        return (f"max_effort {goal.max_effort:g} N is above the fingertip sensors' range "
-                f"{sensor_range_n:g} N")
+        return Refusal(reasons.OUT_OF_RANGE,
+                       f"max_effort {goal.max_effort:g} N is above the fingertip sensors' range "
+                       f"{sensor_range_n:g} N")
     kind = _kind(goal, params)
     if kind is GoalKind.OPEN:
         return None
     if not MIN_CLOSE_RAD <= goal.position <= most:
-        return f"position {goal.position:g} rad is outside the finger limits: allowed {limits}"
+        return Refusal(reasons.OUT_OF_RANGE, f"position {goal.position:g} rad is outside the "
+                       f"finger limits: allowed {limits}")
     if goal.max_effort <= params.contact_threshold_n:
-        return (f"max_effort {goal.max_effort:g} N must exceed contact_threshold "
-                f"{params.contact_threshold_n:g} N: the squeeze starts at contact")
+        return Refusal(reasons.OUT_OF_RANGE,
+                       f"max_effort {goal.max_effort:g} N must exceed contact_threshold "
+                       f"{params.contact_threshold_n:g} N: the squeeze starts at contact")
     try:
         goal_params(goal, params)
     except ValueError as exc:
-        return f"position {goal.position:g} rad, max_effort {goal.max_effort:g} N: {exc}"
+        reason = exc.reason if isinstance(exc, CommandRefusedError) else reasons.INVALID
+        return Refusal(reason,
+                       f"position {goal.position:g} rad, max_effort {goal.max_effort:g} N: {exc}")
     return None
 
 
 def _requests(
     m: GraspMachine, goal: GripperGoal, params: GraspParams, now: float
-) -> tuple[GraspMachine, bool, str]:
+) -> tuple[GraspMachine, Reply]:
     """The machine requests that carry out ``goal`` (pre-empting whatever runs)."""
     if _kind(goal, params) is GoalKind.OPEN:
         return request_release(m, now)
     p = goal_params(goal, params)
     if m.state in (GraspState.SQUEEZING, GraspState.HOLDING):
-        m2, ok, message = request_retarget(m, now, p)
-        if ok:
-            return m2, ok, message
+        m2, reply = request_retarget(m, now, p)
+        if reply.ok:
+            return m2, reply
     if m.state in _RUNNING:
-        m, _, _ = request_stop(m, now)  # the preshape below opens the fingers again
+        m, _ = request_stop(m, now)  # the preshape below opens the fingers again
     return request_grasp(m, now, p)
 
 
 def begin(
     controller: GraspController, goal: GripperGoal, params: GraspParams, now: float,
     *, dry_run: bool = False,
-) -> tuple[GoalRun | None, str]:
+) -> tuple[GoalRun | None, Reply]:
     """Carry out an accepted goal on ``controller`` (``dry_run``: only say whether the machine
-    would take it).  Returns the run (None if the machine refused) and the message."""
+    would take it).  Returns the run (None if the machine refused) and the machine's reply
+    (its message, and a refusal's reason code)."""
     if dry_run:
-        _, ok, message = _requests(controller.machine, goal, params, now)
-        return (GoalRun(goal, _kind(goal, params), controller.requests) if ok else None), message
-    ok, message = controller.apply(lambda m: _requests(m, goal, params, now), "gripper_cmd")
-    if not ok:
-        return None, message
-    return GoalRun(goal, _kind(goal, params), controller.requests), message
+        _, reply = _requests(controller.machine, goal, params, now)
+    else:
+        reply = controller.apply(lambda m: _requests(m, goal, params, now), "gripper_cmd")
+    if not reply.ok:
+        return None, reply
+    return GoalRun(goal, _kind(goal, params), controller.requests), reply
 
 
 def cancel(controller: GraspController, now: float) -> str:

@@ -5,7 +5,9 @@
 finger goals) come back as :class:`GraspCommands` for the node to publish.  Requests
 (:func:`request_grasp`, :func:`request_release`, :func:`request_stop`) change the state at
 once and their entry actions are returned by the next :func:`step`; a node calls ``step``
-right after a request so they go out without waiting for its next cycle.
+right after a request so they go out without waiting for its next cycle.  A request answers
+with a :class:`~.refusal.Reply`: ``(accepted, message)``, and the reason code of a refusal
+(``busy``, ``fault``, ``invalid``), which the node counts it under.
 
 Every state is published for at least one step: a step executes at most one transition
 (a fault may pre-empt any other).  States, transitions, thresholds and the reasons behind
@@ -25,7 +27,10 @@ from dataclasses import dataclass, fields
 from enum import Enum, StrEnum
 from typing import Any, NamedTuple, TypeVar
 
+from bricard_hand_msgs_py import commands as reasons
+
 from .params import GraspParams
+from .refusal import Reply
 
 _T = TypeVar("_T")
 _FIELDS: dict[type, tuple[tuple[str, ...], frozenset[str]]] = {}
@@ -345,7 +350,7 @@ def _transition(m: GraspMachine, state: GraspState, now: float, reason: str) -> 
 # -- requests ----------------------------------------------------------------------------------
 def request_grasp(
     machine: GraspMachine, now: float, params: GraspParams | None = None
-) -> tuple[GraspMachine, bool, str]:
+) -> tuple[GraspMachine, Reply]:
     """Start a grasp with ``params`` (default: the machine's); refused while one runs.
 
     Accepted from idle, empty, lost, releasing (the preshape opens the fingers anyway) and
@@ -356,12 +361,14 @@ def request_grasp(
     try:
         chosen.validate()
     except ValueError as exc:
-        return machine, False, f"grasp refused: invalid parameters: {exc}"
+        return machine, Reply.refused(reasons.INVALID, f"grasp refused: invalid parameters: {exc}")
     if machine.state not in _GRASP_ALLOWED_FROM:
         running = machine.state.value
-        return machine, False, f"grasp refused: a grasp is already running (state {running})"
+        return machine, Reply.refused(
+            reasons.BUSY, f"grasp refused: a grasp is already running (state {running})")
     if machine.state is GraspState.FAULT and machine.fault_active:
-        return machine, False, f"grasp refused: fault persists: {machine.fault_detail}"
+        return machine, Reply.refused(
+            reasons.FAULT, f"grasp refused: fault persists: {machine.fault_detail}")
     mode = chosen.resolved_palm_mode()
     tracks = []
     for i, track in enumerate(machine.fingers):
@@ -385,19 +392,20 @@ def request_grasp(
         fault_active=False,
         pending_entry=True,
     )
-    return _set_fingers(after, tracks), True, f"grasp started: palm {mode}"
+    return _set_fingers(after, tracks), Reply.accepted(f"grasp started: palm {mode}")
 
 
-def request_release(machine: GraspMachine, now: float) -> tuple[GraspMachine, bool, str]:
+def request_release(machine: GraspMachine, now: float) -> tuple[GraspMachine, Reply]:
     """Open the fingers; refused only while a servo (or driver) fault is still present.
 
     A stale fingertip sensor alone does not stop the hand from opening: releasing needs no
     force sensing (and ignores the sensor), so the object can be let go while it is out.
     """
     if machine.state is GraspState.FAULT and machine.fault_active and machine.fault_in_servos:
-        return machine, False, f"release refused: fault persists: {machine.fault_detail}"
+        return machine, Reply.refused(
+            reasons.FAULT, f"release refused: fault persists: {machine.fault_detail}")
     if machine.state is GraspState.RELEASING:
-        return machine, True, "already releasing"
+        return machine, Reply.accepted("already releasing")
     tracks = [
         replace(track, last_seen=now if track.last_seen is None else track.last_seen)
         for track in machine.fingers
@@ -409,29 +417,29 @@ def request_release(machine: GraspMachine, now: float) -> tuple[GraspMachine, bo
         pending_entry=True,
         fault_active=False,
     )
-    return _set_fingers(after, tracks), True, "releasing"
+    return _set_fingers(after, tracks), Reply.accepted("releasing")
 
 
-def request_stop(machine: GraspMachine, now: float) -> tuple[GraspMachine, bool, str]:
+def request_stop(machine: GraspMachine, now: float) -> tuple[GraspMachine, Reply]:
     """Stop all finger motion now: hold the present positions and go idle.
 
     While a fault condition persists the machine stays in fault (the fingers are already
-    held there) so the fault is not hidden by the stop.
+    held there) so the fault is not hidden by the stop.  Never refused.
     """
     if machine.state is GraspState.FAULT and machine.fault_active:
-        return machine, True, f"stopped; fault persists: {machine.fault_detail}"
+        return machine, Reply.accepted(f"stopped; fault persists: {machine.fault_detail}")
     after = replace(
         _transition(machine, GraspState.IDLE, now, f"stop requested in {machine.state.value}"),
         pending_entry=True,
         hold_on_entry=True,
         fault_active=False,
     )
-    return after, True, f"stopped in {machine.state.value}; fingers held"
+    return after, Reply.accepted(f"stopped in {machine.state.value}; fingers held")
 
 
 def request_retarget(
     machine: GraspMachine, now: float, params: GraspParams
-) -> tuple[GraspMachine, bool, str]:
+) -> tuple[GraspMachine, Reply]:
     """Squeeze the object in hand to ``params.target_force_n`` under ``params``' closed limit,
     without letting go (a new gripper_cmd goal while squeezing or holding).
 
@@ -443,24 +451,24 @@ def request_retarget(
     try:
         params.validate()
     except ValueError as exc:
-        return machine, False, f"new target refused: invalid parameters: {exc}"
+        return machine, Reply.refused(
+            reasons.INVALID, f"new target refused: invalid parameters: {exc}")
     if machine.state not in (GraspState.SQUEEZING, GraspState.HOLDING):
-        return machine, False, f"new target refused: nothing is held (state {machine.state.value})"
+        return machine, Reply.refused(
+            reasons.INVALID, f"new target refused: nothing is held (state {machine.state.value})")
     if (
         params.open_angles_rad != machine.params.open_angles_rad
         or params.closing_signs != machine.params.closing_signs
     ):
-        return machine, False, "new target refused: the open angles or closing directions changed"
+        return machine, Reply.refused(
+            reasons.INVALID, "new target refused: the open angles or closing directions changed")
     for i, track in enumerate(machine.fingers):
         limit = params.travels_rad[i] + params.limit_tolerance_rad
         if track.present_a is not None and track.present_a > limit:
-            return (
-                machine,
-                False,
-                (
-                    f"new target refused: finger_{i + 1} is at {track.present_a:.3f} rad "
-                    f"from open, beyond the new closed limit {params.travels_rad[i]:.3f}"
-                ),
+            return machine, Reply.refused(
+                reasons.OUT_OF_RANGE,
+                f"new target refused: finger_{i + 1} is at {track.present_a:.3f} rad "
+                f"from open, beyond the new closed limit {params.travels_rad[i]:.3f}",
             )
     target = params.target_force_n
     after = replace(
@@ -475,7 +483,7 @@ def request_retarget(
         resqueezes=0,
         pending_entry=True,
     )
-    return after, True, f"squeezing to {target:.2f} N"
+    return after, Reply.accepted(f"squeezing to {target:.2f} N")
 
 
 # -- observation and faults --------------------------------------------------------------------
@@ -1258,25 +1266,26 @@ class GraspController:
     def state(self) -> GraspState:
         return self._m.state
 
-    def request_grasp(self, now: float, params: GraspParams | None = None) -> tuple[bool, str]:
+    def request_grasp(self, now: float, params: GraspParams | None = None) -> Reply:
         return self.apply(lambda m: request_grasp(m, now, params or self.params), "grasp")
 
-    def request_release(self, now: float) -> tuple[bool, str]:
+    def request_release(self, now: float) -> Reply:
         return self.apply(lambda m: request_release(m, now), "release")
 
-    def request_stop(self, now: float) -> tuple[bool, str]:
+    def request_stop(self, now: float) -> Reply:
         return self.apply(lambda m: request_stop(m, now), "stop")
 
     def apply(
-        self, request: Callable[[GraspMachine], tuple[GraspMachine, bool, str]], what: str
-    ) -> tuple[bool, str]:
-        """Run a request (a pure ``machine -> (machine, accepted, message)``); counted when
-        accepted, as ``what``."""
-        self._m, ok, message = request(self._m)
-        if ok:
+        self, request: Callable[[GraspMachine], tuple[GraspMachine, Reply]], what: str
+    ) -> Reply:
+        """Run a request (a pure ``machine -> (machine, reply)``); counted when accepted, as
+        ``what``.  The reply unpacks to ``(accepted, message)`` and carries a refusal's
+        reason code."""
+        self._m, reply = request(self._m)
+        if reply.ok:
             self.requests += 1
             self.last_request = what
-        return ok, message
+        return reply
 
     def step(self, inputs: GraspInputs, now: float) -> GraspCommands:
         self._m, commands = step(self._m, inputs, now)

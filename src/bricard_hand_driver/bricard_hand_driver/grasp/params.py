@@ -3,7 +3,8 @@
 The ``grasp_controller`` node declares one ROS parameter per field (:data:`PARAM_SPECS` gives
 the range, unit and description for its descriptors) and validates a requested change by
 building a new :class:`GraspParams` in its on-set-parameters hook: a bad value is refused with
-the :class:`ValueError` message, which names the field, the value and the allowed range.
+the message of :class:`GraspParamsError` (a ``ValueError``), which names the field, the value
+and the allowed range, and counted under the reason code it carries.
 
 Angles are servo goal angles [rad] as the driver publishes them; ``open_angles_rad`` and
 ``closed_angles_rad`` are per finger, and closing moves from the open towards the closed angle
@@ -17,12 +18,21 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-__all__ = ["PALM_MODES", "PARAM_SPECS", "GraspParams", "ParamSpec"]
+from bricard_hand_msgs_py import commands as reasons
+from bricard_hand_msgs_py.commands import CommandRefusedError
+
+__all__ = ["PALM_MODES", "PARAM_SPECS", "GraspParams", "GraspParamsError", "ParamSpec"]
 
 #: Palm modes a grasp may ask for; ``auto`` picks one from ``object_size_m``.
 PALM_MODES = ("closed", "half", "open", "auto")
 
 Vec3 = tuple[float, float, float]
+
+
+class GraspParamsError(CommandRefusedError):
+    """Grasp parameters that are refused, with the reason a parameter set is counted under:
+    ``wrong type``, ``wrong length``, ``not finite``, ``out of range``, ``unknown name``, or
+    ``invalid`` (values that do not fit together)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,11 +150,15 @@ def _check_number(spec: ParamSpec, value: object, label: str) -> None:
     unit = f" {spec.unit}" if spec.unit else ""
     allowed = f"the allowed range [{spec.low:g}, {spec.high:g}]{unit}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{label}={value!r} must be a number in {allowed}")
+        raise GraspParamsError(f"{label}={value!r} must be a number in {allowed}",
+                               reasons.WRONG_TYPE)
     if spec.integer and not isinstance(value, int):
-        raise ValueError(f"{label}={value!r} must be an integer in {allowed}")
-    if not (math.isfinite(value) and spec.low <= value <= spec.high):
-        raise ValueError(f"{label}={value!r} is outside {allowed}")
+        raise GraspParamsError(f"{label}={value!r} must be an integer in {allowed}",
+                               reasons.WRONG_TYPE)
+    if not math.isfinite(value):
+        raise GraspParamsError(f"{label}={value!r} is outside {allowed}", reasons.NOT_FINITE)
+    if not spec.low <= value <= spec.high:
+        raise GraspParamsError(f"{label}={value!r} is outside {allowed}", reasons.OUT_OF_RANGE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,30 +215,35 @@ class GraspParams:
         self.validate()
 
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the field, the value and the allowed range."""
+        """Raise :class:`GraspParamsError` naming the field, the value and the allowed range."""
         for name, spec in PARAM_SPECS.items():
             value = getattr(self, name)
             if name in _VECTOR_FIELDS:
                 if not isinstance(value, tuple) or len(value) != 3:
-                    raise ValueError(f"{name}={value!r} must be three angles, one per finger")
+                    raise GraspParamsError(
+                        f"{name}={value!r} must be three angles, one per finger",
+                        reasons.WRONG_LENGTH if isinstance(value, tuple) else reasons.WRONG_TYPE)
                 for i, v in enumerate(value):
                     _check_number(spec, v, f"{name}[{i}]")
             else:
                 _check_number(spec, value, name)
         if self.palm_mode not in PALM_MODES:
-            raise ValueError(f"palm_mode={self.palm_mode!r} must be one of {', '.join(PALM_MODES)}")
+            raise GraspParamsError(
+                f"palm_mode={self.palm_mode!r} must be one of {', '.join(PALM_MODES)}",
+                reasons.INVALID)
         for i, (o, c) in enumerate(zip(self.open_angles_rad, self.closed_angles_rad, strict=True)):
             if abs(c - o) < 0.1:
-                raise ValueError(
+                raise GraspParamsError(
                     f"closed_angles_rad[{i}]={c!r} must be at least 0.1 rad away from "
-                    f"open_angles_rad[{i}]={o!r}"
+                    f"open_angles_rad[{i}]={o!r}",
+                    reasons.INVALID,
                 )
         self._cross_checks()
 
     def _cross_checks(self) -> None:
         def need(ok: bool, message: str) -> None:
             if not ok:
-                raise ValueError(message)
+                raise GraspParamsError(message, reasons.INVALID)  # they do not fit together
 
         need(
             self.contact_threshold_n < self.target_force_n,
@@ -301,7 +320,7 @@ class GraspParams:
 
     # -- construction helpers --------------------------------------------------------------
     def with_changes(self, **changes: Any) -> GraspParams:
-        """A copy with ``changes`` applied (validated: raises ``ValueError``)."""
+        """A copy with ``changes`` applied (validated: raises :class:`GraspParamsError`)."""
         return replace(self, **_coerce(changes))
 
     @classmethod
@@ -310,7 +329,8 @@ class GraspParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"unknown grasp parameter(s) {', '.join(unknown)}")
+            raise GraspParamsError(f"unknown grasp parameter(s) {', '.join(unknown)}",
+                                   reasons.UNKNOWN_NAME)
         return cls(**_coerce(dict(values)))
 
 
