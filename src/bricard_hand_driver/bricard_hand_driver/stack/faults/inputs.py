@@ -279,9 +279,14 @@ def _loss_holds(stack: FaultStack, goals: list[tuple[float, int, int]], since: f
     A servo that misses its reads (a simulator starved by the host answers late) is lost,
     and the driver holds the rest of its group where they are: one write without the lost
     servo, each goal a position its servo reported just before.  That is no command reaching
-    the bus; anything else is.  Holds count only while the driver reports a servo lost."""
-    lost = any(d.level == 2 and "lost" in d.message
-               for name in names.SERVO_NAMES for d in stack.diag_items(f"servo {name}", since))
+    the bus; anything else is.  Holds count only when the driver reports missed reads (its
+    bus timeouts grew, or a servo lost: a loss shorter than a diagnostics period shows only
+    in the counter)."""
+    timeouts = [int(d.values.get("timeouts", 0)) for d in stack.diag_items("servo bus",
+                                                                          since - 3.0)]
+    lost = (len(timeouts) >= 2 and timeouts[-1] > timeouts[0]) or any(
+        d.level == 2 and "lost" in d.message
+        for name in names.SERVO_NAMES for d in stack.diag_items(f"servo {name}", since))
     if not goals or not lost:
         return [], goals
     replies = stack.position_replies(since=since - 0.5)
