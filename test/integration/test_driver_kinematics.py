@@ -112,7 +112,7 @@ def _settle_on_height(hand: Hand, height: float) -> None:
         pos = hand.positions()
         return all(abs(pos[i] - t) <= 2 for i, t in zip(PALM_IDS, expected, strict=True))
 
-    # The bar: within 1 s of the command (the move itself takes ~0.3 s).
+    # The bar: within 1 s of the command (the move itself takes ~0.3 s).
     wait_for(reached, 1.0, f"palm servos at transmission(IK({height})) = {expected} ticks")
 
     def palm_reports() -> bool:

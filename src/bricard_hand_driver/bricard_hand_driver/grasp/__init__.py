@@ -1,4 +1,4 @@
-"""The grasp issue's pure core: parameters and the state machine (no rclpy, no I/O, no clock)."""
+"""The grasp controller's pure core: parameters and the state machine (no rclpy, no I/O, no clock)."""
 
 from .machine import (
     FingerInput,
