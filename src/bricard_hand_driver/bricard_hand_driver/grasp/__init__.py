@@ -1,4 +1,4 @@
-"""The grasp controller's pure core: parameters and the state machine (no rclpy, no I/O, no clock)."""
+"""The grasp controller's pure core: parameters and the state machine (no rclpy, I/O or clock)."""
 
 from .machine import (
     FingerInput,
