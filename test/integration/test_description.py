@@ -38,6 +38,7 @@ from bricard_hand_driver.stack import (
     ros_client_node,
     start_hand,
     start_sim,
+    until_ready,
     wait_for,
 )
 from bricard_hand_msgs_py import names, qos
@@ -260,7 +261,7 @@ def test_a_grasp_on_the_left_leaves_the_right_idle(hands: Hands) -> None:
     left.control("object_place", name="sphere_120")
     right_before = _finger_angles(right)
     right_states = len(right.states)
-    assert left.call(names.GRASP).success
+    assert until_ready(lambda: left.call(names.GRASP)).success
     left.wait_state({"holding"}, 60)
     assert right.states[right_states - 1:] == ["idle"]
     assert _finger_angles(right) == pytest.approx(right_before, abs=0.02)
@@ -272,7 +273,7 @@ def test_an_error_bit_on_the_lefts_finger_faults_only_the_lefts_grasp(hands: Han
     left, right = hands.left, hands.right
     for hand in (left, right):
         hand.control("object_place", name="sphere_120")
-        assert hand.call(names.GRASP).success
+        assert until_ready(lambda hand=hand: hand.call(names.GRASP)).success
     for hand in (left, right):
         hand.wait_state({"holding"}, 60)
     right_states = len(right.states)

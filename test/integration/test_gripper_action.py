@@ -37,7 +37,14 @@ from std_srvs.srv import Trigger
 
 from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.sim.objects import get_object
-from bricard_hand_driver.stack import LAYOUTS, Process, start_hand, start_sim, wait_for
+from bricard_hand_driver.stack import (
+    LAYOUTS,
+    Process,
+    SpinThreadCalls,
+    start_hand,
+    start_sim,
+    wait_for,
+)
 from bricard_hand_driver.stack import ros_client_node as ros_test_node
 from bricard_hand_msgs_py import names, qos
 
@@ -52,6 +59,7 @@ class Hand:
     procs: list[Process]
     node: Any
     client: Any = None
+    calls: Any = None  # SpinThreadCalls: the action client's requests go out on the spin thread
     states: list[str] = field(default_factory=list)
     forces: list[list[tuple[float, float]]] = field(default_factory=lambda: [[], [], []])
     fingers: list[tuple[float, list[float]]] = field(default_factory=list)
@@ -67,13 +75,13 @@ class Hand:
         feedback: list[tuple[float, Any]] = []
         goal = GripperCommand.Goal()
         goal.command.position, goal.command.max_effort = position, effort
-        future = self.client.send_goal_async(
-            goal, feedback_callback=lambda m: feedback.append((time.monotonic(), m.feedback)))
+        future = self.calls.call(lambda: self.client.send_goal_async(
+            goal, feedback_callback=lambda m: feedback.append((time.monotonic(), m.feedback))))
         handle = wait_for(lambda: future.result() if future.done() else None, 20, "goal reply")
         return (handle if handle.accepted else None), feedback
 
     def result(self, handle: Any, timeout: float = 30.0) -> Any:
-        future = handle.get_result_async()
+        future = self.calls.call(handle.get_result_async)
         return wait_for(lambda: future.result() if future.done() else None, timeout,
                         "the goal's result")
 
@@ -130,7 +138,7 @@ def hand(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
     sim, ports = start_sim(tmp)
     procs = start_hand(tmp, ports, request.param)
     with ros_test_node("test_gripper_action") as node:
-        h = Hand(request.param, ports, procs, node)
+        h = Hand(request.param, ports, procs, node, calls=SpinThreadCalls(node))
         node.create_subscription(String, names.GRASP_STATE, lambda m: h.states.append(m.data),
                                  qos.LATCHED)
         for i, topic in enumerate(names.FINGER_FORCES):
@@ -277,7 +285,7 @@ def test_cancel_holds_the_fingers_where_they_are(hand: Hand) -> None:
         assert handle is not None
         wait_for(lambda: hand.states[-1] == "closing" and max(hand.finger_angles()) > 0.4, 20,
                  "the fingers closing")
-        cancel = handle.cancel_goal_async()
+        cancel = hand.calls.call(handle.cancel_goal_async)
         wait_for(lambda: cancel.done(), 20, "the cancel reply")
         assert len(cancel.result().goals_canceling) == 1
         reply = hand.result(handle)

@@ -24,7 +24,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.sim.core import send_control
-from bricard_hand_driver.stack import LAYOUTS, Process, start_hand, start_sim, wait_for
+from bricard_hand_driver.stack import LAYOUTS, Process, start_hand, start_sim, until_ready, wait_for
 from bricard_hand_driver.stack import ros_client_node as ros_test_node
 from bricard_hand_msgs_py import names, qos
 
@@ -166,7 +166,7 @@ RUNNING = ("preshaping", "closing", "squeezing", "holding", "releasing")
 def test_the_tare_is_refused_while_a_grasp_runs_and_works_after(hand: Hand) -> None:
     for _attempt in range(3):
         seen = len(hand.states)
-        grasp = hand.call(names.GRASP)
+        grasp = until_ready(lambda: hand.call(names.GRASP))
         assert grasp.success, grasp.message
         wait_for(lambda: hand.states[-1] in RUNNING, 20, "grasp/state of a running grasp")
         reply = hand.call(names.TARE)

@@ -50,7 +50,7 @@ from std_srvs.srv import Trigger
 from bricard_hand_msgs_py import names, qos
 from bricard_hand_msgs_py.converters import joint_state
 
-from ..stack.processes import wait_for
+from ..stack.processes import SpinThreadCalls, wait_for
 from .malformed import HEIGHT, MODE, TOPICS, BadCommand, malformed_commands, validity
 
 try:  # the standard gripper action: a full ROS install has it, the PyPI wheels do not
@@ -108,6 +108,7 @@ class Agent:
         self._param_clients: dict[str, Any] = {}
         self.gripper = (ActionClient(node, GripperCommand, GRIPPER_ACTION)
                         if GripperCommand is not None else None)
+        self.calls = SpinThreadCalls(node)  # the action client's requests, on the spin thread
 
     # -- recording (executor thread) -----------------------------------------------------------
     def _on_joints(self, msg: JointState) -> None:
@@ -306,7 +307,7 @@ class Agent:
         goal.command.max_effort = float(c.get("max_effort", 0.0))
         t0 = time.monotonic()
         done = threading.Event()
-        sent = self.gripper.send_goal_async(goal)
+        sent = self.calls.call(lambda: self.gripper.send_goal_async(goal))
         sent.add_done_callback(lambda _f: done.set())
         if not done.wait(timeout):
             raise CommandError(f"{GRIPPER_ACTION}: goal not answered in {timeout} s")
@@ -314,7 +315,7 @@ class Agent:
         if not handle.accepted:
             return {"available": True, "accepted": False, "took_s": time.monotonic() - t0}
         done.clear()
-        result_future = handle.get_result_async()
+        result_future = self.calls.call(handle.get_result_async)
         result_future.add_done_callback(lambda _f: done.set())
         if not done.wait(max(0.0, timeout - (time.monotonic() - t0))):
             raise CommandError(f"{GRIPPER_ACTION}: no result in {timeout} s")

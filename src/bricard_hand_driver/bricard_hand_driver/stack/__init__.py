@@ -18,6 +18,7 @@ from .processes import (
     NAMESPACE,
     WS_ENV,
     Process,
+    SpinThreadCalls,
     executable,
     install_dir,
     layouts_arg,
@@ -26,13 +27,14 @@ from .processes import (
     start_hand,
     start_node,
     start_sim,
+    until_ready,
     wait_for,
     workspace_root,
 )
 
 __all__ = [
-    "LAYOUTS", "LOAD_ENV", "NAMESPACE", "WS_ENV", "CpuLoad", "Process", "cpu_load",
-    "executable", "install_dir", "isolate_ros_domain", "layouts_arg", "load_from_env",
+    "LAYOUTS", "LOAD_ENV", "NAMESPACE", "WS_ENV", "CpuLoad", "Process", "SpinThreadCalls",
+    "cpu_load", "executable", "install_dir", "isolate_ros_domain", "layouts_arg", "load_from_env",
     "prepare_environment", "ros_client_node", "sim_args", "start_hand", "start_node", "start_sim",
-    "wait_for", "workspace_root",
+    "until_ready", "wait_for", "workspace_root",
 ]

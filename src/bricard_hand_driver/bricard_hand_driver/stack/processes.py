@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import queue
 import select
 import signal
 import subprocess
@@ -228,6 +229,58 @@ def wait_for(predicate: Callable[[], T], timeout: float, what: str, poll: float 
         if time.monotonic() > deadline:
             raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
         time.sleep(poll)
+
+
+def until_ready(request: Callable[[], Any], timeout: float = 15.0, poll: float = 0.2) -> Any:
+    """A Trigger ``request()`` made again while the grasp controller answers "try again
+    shortly" (a controller that DDS has not yet matched with the driver, right after a
+    start, refuses so); returns the first other reply, or the last after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    reply = request()
+    while not reply.success and "try again" in reply.message and time.monotonic() < deadline:
+        time.sleep(poll)
+        reply = request()
+    return reply
+
+
+class SpinThreadCalls:
+    """Runs callables on the thread that spins ``node`` and returns their results.
+
+    rclpy's ActionClient sends a goal (result, cancel) request first and registers the
+    future that waits for its reply after: called from another thread than the one
+    spinning, a reply the spinning thread takes in between is dropped ("Ignoring unexpected
+    goal response") and the future never completes (seen: a goal to the in-process hand
+    answered within that gap, and the test waited 20 s for nothing).  Called on the spinning
+    thread, the request and the registration cannot be split."""
+
+    def __init__(self, node: Any) -> None:
+        self._queue: queue.SimpleQueue[tuple[Callable[[], Any], threading.Event, list[Any]]] = (
+            queue.SimpleQueue())
+        self._guard = node.create_guard_condition(self._run)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                fn, done, box = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                box.append((True, fn()))
+            except Exception as exc:  # noqa: BLE001 - raised again in the caller's thread
+                box.append((False, exc))
+            done.set()
+
+    def call(self, fn: Callable[[], T], timeout: float = 10.0) -> T:
+        """``fn()`` on the spinning thread; its exception is raised here."""
+        done, box = threading.Event(), []
+        self._queue.put((fn, done, box))
+        self._guard.trigger()
+        if not done.wait(timeout):
+            raise TimeoutError(f"the spinning thread did not run a call within {timeout} s")
+        ok, value = box[0]
+        if not ok:
+            raise value
+        return value
 
 
 @contextlib.contextmanager

@@ -12,6 +12,7 @@ from std_srvs.srv import Trigger
 
 from bricard_hand_driver.feetech.control_table import ErrorBit
 
+from ..processes import until_ready
 from .checks import (
     check_first_goals_reread,
     first_joints_after,
@@ -65,12 +66,9 @@ def _grasp(stack: FaultStack, obj: str = "sphere_80") -> float:
     _release(stack)
     stack.control("object_place", name=obj)
     t0 = time.monotonic()
-    reply = stack.call(stack.grasp_srv, Trigger.Request())
     # A just-restarted grasp controller refuses until DDS has matched it with the driver
     # ("try again shortly"): that is start-up, not the grasp's quality, so ask again.
-    while not reply.success and "try again" in reply.message and time.monotonic() < t0 + 15.0:
-        time.sleep(0.2)
-        reply = stack.call(stack.grasp_srv, Trigger.Request())
+    reply = until_ready(lambda: stack.call(stack.grasp_srv, Trigger.Request()))
     if not reply.success:
         raise GraspNotSteadyError(f"grasp refused: {reply.message}")
     _wait_grasp(stack, {"holding", "lost", "empty", "fault", "idle"}, 20.0)
