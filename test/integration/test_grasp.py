@@ -28,6 +28,7 @@ from bricard_hand_driver.stack import (
     ros_client_node,
     start_hand,
     start_sim,
+    until_ready,
     wait_for,
 )
 from bricard_hand_msgs_py import names, qos
@@ -53,9 +54,17 @@ class Stack:
         return self.states[-1][1] if self.states else ""
 
     def call(self, client: Any) -> Trigger.Response:
+        """A request, asked again while the controller says "try again shortly": the
+        fixture's readiness (grasp/state idle, forces) does not say the controller has
+        been matched with the driver yet, and a fresh stack's first tests came that soon."""
         assert client.wait_for_service(timeout_sec=10)
-        future = client.call_async(Trigger.Request())
-        return wait_for(lambda: future.result() if future.done() else None, 10, "service reply")
+
+        def request() -> Trigger.Response:
+            future = client.call_async(Trigger.Request())
+            return wait_for(lambda: future.result() if future.done() else None, 10,
+                            "service reply")
+
+        return until_ready(request)
 
     def wait_state(self, wanted: set[str], timeout: float) -> str:
         return wait_for(lambda: self.state if self.state in wanted else None, timeout,

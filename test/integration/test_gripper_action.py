@@ -158,6 +158,13 @@ def hand(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
             assert h.client.wait_for_server(timeout_sec=60), h.log()[-3000:]
             wait_for(lambda: h.states and h.states[-1] == "idle" and all(h.forces)
                      and h.fingers, 60, "an idle hand with forces and joint_states")
+            # Idle and streaming does not say the controller has been matched with the
+            # driver yet (until then it rejects goals as not ready): an open goal, which
+            # changes nothing on an open hand, is sent until one is accepted.
+            opened = wait_for(lambda: h.send(0.0, 2.0)[0], 30, "an open goal accepted",
+                              poll=0.2)
+            h.result(opened)
+            wait_for(lambda: h.states[-1] == "idle", 20, "grasp/state idle")
             yield h
         finally:
             for proc in reversed(procs):
