@@ -355,11 +355,9 @@ class FeetechBus(BusSetupOperations):
         if prefix:
             request = prefix + request  # what goes out (and what an adapter echoes)
         wire = len(request) * (2 if echo else 1) + n * (data_len + 6)
-        self._send(request, reply=True)
-        # From when the request has left: a thread the host runs late after its write (the
-        # write gives up the interpreter) must not find the replies' window already over.
         deadline = (time.monotonic() + wire * self._byte_s + n * self.return_delay_s
                     + self.adapter_margin_s)
+        self._send(request, reply=True)
         stats.transactions += 1
         pending = set(ids)
         last = ids[-1]
