@@ -563,6 +563,19 @@ def test_a_timeout_seen_on_one_late_step_only_is_no_fault() -> None:
     assert cmd.state == "fault" and "stale" in (cmd.reason or "")
 
 
+def test_a_timeout_seen_before_a_request_is_not_confirmed_after_it() -> None:
+    run = Run()
+    t = to_closing(run)
+    stale = inputs(fresh=False, age=P.sensor_timeout_s + 0.2)
+    assert run.ctl.step(stale, t + DT).state == "closing"  # seen once, not confirmed
+    assert run.ctl.request_stop(t + 2 * DT).ok
+    run.ctl.step(inputs(age=0.0), t + 2 * DT)
+    assert run.ctl.state is GraspState.IDLE
+    assert run.ctl.request_grasp(t + 1.0).ok
+    # the new grasp's first step runs late: long after the old sighting, still a suspicion
+    assert run.ctl.step(stale, t + 1.0 + DT).state != "fault"
+
+
 # -- faults ------------------------------------------------------------------------------------
 def test_stale_sensor_faults_and_freezes_goals_at_present_on_the_step_that_confirms_it(
 ) -> None:

@@ -341,9 +341,11 @@ def _set_fingers(m: GraspMachine, tracks: list[FingerTrack]) -> GraspMachine:
 
 
 def _transition(m: GraspMachine, state: GraspState, now: float, reason: str) -> GraspMachine:
-    # lost_since survives holding <-> squeezing: a re-squeeze must not restart the loss timer
+    # lost_since survives holding <-> squeezing: a re-squeeze must not restart the loss timer;
+    # a timeout seen once is judged again in the new state, never confirmed by an old sighting
     return replace(
-        m, state=state, since=now, reason=reason, pending_entry=False, hold_on_entry=False
+        m, state=state, since=now, reason=reason, pending_entry=False, hold_on_entry=False,
+        timeout_seen_at=None,
     )
 
 

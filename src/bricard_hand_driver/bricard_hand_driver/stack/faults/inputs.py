@@ -282,9 +282,11 @@ def _loss_holds(stack: FaultStack, goals: list[tuple[float, int, int]], since: f
     the bus; anything else is.  Holds count only when the driver reports missed reads (its
     bus timeouts grew, or a servo lost: a loss shorter than a diagnostics period shows only
     in the counter)."""
-    timeouts = [int(d.values.get("timeouts", 0)) for d in stack.diag_items("servo bus",
-                                                                          since - 3.0)]
-    lost = (len(timeouts) >= 2 and timeouts[-1] > timeouts[0]) or any(
+    before = stack.diag_items("servo bus", since - 3.0, since)
+    after = stack.diag_items("servo bus", since)
+    missed = bool(before and after) and (
+        int(after[-1].values.get("timeouts", 0)) > int(before[-1].values.get("timeouts", 0)))
+    lost = missed or any(
         d.level == 2 and "lost" in d.message
         for name in names.SERVO_NAMES for d in stack.diag_items(f"servo {name}", since))
     if not goals or not lost:
