@@ -34,6 +34,7 @@ from visualization_msgs.msg import MarkerArray
 from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.stack import (
     Process,
+    call_service,
     executable,
     ros_client_node,
     start_hand,
@@ -67,10 +68,7 @@ class Hand:
         return self.states[-1] if self.states else ""
 
     def call(self, service: str) -> Trigger.Response:
-        client = self.clients[service]
-        assert client.wait_for_service(timeout_sec=10)
-        future = client.call_async(Trigger.Request())
-        return wait_for(lambda: future.result() if future.done() else None, 10, "service reply")
+        return call_service(self.clients[service], Trigger.Request(), f"{service} reply")
 
     def wait_state(self, wanted: set[str], timeout: float) -> str:
         return wait_for(lambda: self.state if self.state in wanted else None, timeout,
@@ -150,11 +148,9 @@ STREAM_TIMEOUTS = {"sensor_timeout": 2.0, "servo_timeout": 2.0, "link_timeout_s"
 
 def _relax_stream_timeouts(node: Any, hand: Hand) -> None:
     client = node.create_client(SetParameters, f"{hand.namespace}/grasp_controller/set_parameters")
-    assert client.wait_for_service(timeout_sec=10)
     request = SetParameters.Request(parameters=[
         Parameter(name, value=value).to_parameter_msg() for name, value in STREAM_TIMEOUTS.items()])
-    future = client.call_async(request)
-    reply = wait_for(lambda: future.result() if future.done() else None, 10, "set_parameters")
+    reply = call_service(client, request, "set_parameters", resend_after=2.0)
     assert all(r.successful for r in reply.results), [r.reason for r in reply.results]
 
 

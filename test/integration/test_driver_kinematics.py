@@ -26,6 +26,7 @@ from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.stack import (
     NAMESPACE,
     Process,
+    call_service,
     ros_client_node,
     start_node,
     start_sim,
@@ -100,9 +101,8 @@ def hand(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hand]:
 
 
 def _call(client: Any, request: Any) -> Any:
-    assert client.wait_for_service(timeout_sec=10)
-    future = client.call_async(request)
-    return wait_for(lambda: future.result() if future.done() else None, 10, "service reply")
+    # Torque on/off, stop and a refused parameter change may all be asked twice.
+    return call_service(client, request, "service reply", resend_after=2.0)
 
 
 def _settle_on_height(hand: Hand, height: float) -> None:
@@ -203,18 +203,16 @@ def test_06_stop_holds_every_servo_where_it_is(hand: Hand) -> None:
 
 def test_07_palm_markers_draw_the_measured_palm_while_someone_listens(hand: Hand) -> None:
     seen: list[MarkerArray] = []
-    sub = hand.node.create_subscription(MarkerArray, names.PALM_MARKERS, seen.append, qos.MARKERS)
-    try:
-        hand.mode_pub.publish(String(data="half"))
-        _settle_on_height(hand, PRESETS["half"])
-        mark = len(seen)
-        wait_for(lambda: len(seen) > mark + 2, 5.0, "palm/markers (10 Hz)")
-        markers = seen[-1].markers
-        assert markers and all(m.header.frame_id == "palm_base" for m in markers)
-        top = max(p.z for m in markers for p in m.points)
-        assert abs(top - hand.palm_state[-1].position[2]) < 1e-3, "markers not at the palm height"
-    finally:
-        hand.node.destroy_subscription(sub)
+    # Kept to the end of the module: not destroyed while the client node spins.
+    hand.node.create_subscription(MarkerArray, names.PALM_MARKERS, seen.append, qos.MARKERS)
+    hand.mode_pub.publish(String(data="half"))
+    _settle_on_height(hand, PRESETS["half"])
+    mark = len(seen)
+    wait_for(lambda: len(seen) > mark + 2, 5.0, "palm/markers (10 Hz)")
+    markers = seen[-1].markers
+    assert markers and all(m.header.frame_id == "palm_base" for m in markers)
+    top = max(p.z for m in markers for p in m.points)
+    assert abs(top - hand.palm_state[-1].position[2]) < 1e-3, "markers not at the palm height"
 
 
 @pytest.mark.parametrize(("node_name", "name", "value"), [

@@ -25,6 +25,7 @@ from bricard_hand_driver.sim.objects import get_object
 from bricard_hand_driver.stack import (
     LAYOUTS,
     Process,
+    call_service,
     ros_client_node,
     start_hand,
     start_sim,
@@ -57,14 +58,7 @@ class Stack:
         """A request, asked again while the controller says "try again shortly": the
         fixture's readiness (grasp/state idle, forces) does not say the controller has
         been matched with the driver yet, and a fresh stack's first tests came that soon."""
-        assert client.wait_for_service(timeout_sec=10)
-
-        def request() -> Trigger.Response:
-            future = client.call_async(Trigger.Request())
-            return wait_for(lambda: future.result() if future.done() else None, 10,
-                            "service reply")
-
-        return until_ready(request)
+        return until_ready(lambda: call_service(client, Trigger.Request(), "service reply"))
 
     def wait_state(self, wanted: set[str], timeout: float) -> str:
         return wait_for(lambda: self.state if self.state in wanted else None, timeout,
@@ -73,9 +67,8 @@ class Stack:
     def set_params(self, **values: Any) -> Any:
         params = [Parameter(name, value=v if isinstance(v, str) else float(v)).to_parameter_msg()
                   for name, v in values.items()]
-        assert self.param_client.wait_for_service(timeout_sec=10)
-        future = self.param_client.call_async(SetParameters.Request(parameters=params))
-        return wait_for(lambda: future.result() if future.done() else None, 10, "set_parameters")
+        return call_service(self.param_client, SetParameters.Request(parameters=params),
+                            "set_parameters", resend_after=2.0)
 
     def place(self, name: str) -> None:
         """Put ``name`` in the hand and tell the controller its size (palm_mode auto)."""

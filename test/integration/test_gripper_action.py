@@ -41,6 +41,8 @@ from bricard_hand_driver.stack import (
     LAYOUTS,
     Process,
     SpinThreadCalls,
+    TriggerClients,
+    call_service,
     start_hand,
     start_sim,
     wait_for,
@@ -63,6 +65,7 @@ class Hand:
     states: list[str] = field(default_factory=list)
     forces: list[list[tuple[float, float]]] = field(default_factory=lambda: [[], [], []])
     fingers: list[tuple[float, list[float]]] = field(default_factory=list)
+    triggers: Any = None  # TriggerClients, made at start
 
     def control(self, cmd: str, **args: Any) -> Any:
         return send_control(self.ports["control"], {"cmd": cmd, **args})
@@ -86,21 +89,14 @@ class Hand:
                         "the goal's result")
 
     def call(self, service: str) -> Trigger.Response:
-        client = self.node.create_client(Trigger, service)
-        try:
-            assert client.wait_for_service(timeout_sec=20)
-            future = client.call_async(Trigger.Request())
-            return wait_for(lambda: future.result() if future.done() else None, 20, service)
-        finally:
-            self.node.destroy_client(client)
+        return self.triggers.call(service)
 
     def set_params(self, **values: float) -> None:
         client = self.node.create_client(SetParameters, f"{names.GRASP_NODE}/set_parameters")
         try:
-            assert client.wait_for_service(timeout_sec=20)
             params = [Parameter(k, value=float(v)).to_parameter_msg() for k, v in values.items()]
-            future = client.call_async(SetParameters.Request(parameters=params))
-            reply = wait_for(lambda: future.result() if future.done() else None, 20, "set")
+            reply = call_service(client, SetParameters.Request(parameters=params), "set",
+                                 resend_after=2.0)
             assert all(r.successful for r in reply.results), reply
         finally:
             self.node.destroy_client(client)
@@ -139,6 +135,7 @@ def hand(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
     procs = start_hand(tmp, ports, request.param)
     with ros_test_node("test_gripper_action") as node:
         h = Hand(request.param, ports, procs, node, calls=SpinThreadCalls(node))
+        h.triggers = TriggerClients(node, names.GRASP, names.RELEASE)
         node.create_subscription(String, names.GRASP_STATE, lambda m: h.states.append(m.data),
                                  qos.LATCHED)
         for i, topic in enumerate(names.FINGER_FORCES):
@@ -235,7 +232,7 @@ def test_a_goal_closes_on_the_object_and_returns_stalled_at_max_effort(hand: Han
         result = reply.result
         assert result.stalled and not result.reached_goal
         assert result.effort == pytest.approx(effort, rel=0.1)
-        assert hand.states[-1] == "holding"
+        wait_for(lambda: hand.states[-1] == "holding", 5, "grasp/state holding")
         forces = hand.settled_forces()
         for force in forces:
             assert force == pytest.approx(effort, rel=0.1), forces
@@ -261,8 +258,11 @@ def test_an_open_goal_returns_reached_goal_with_the_fingers_open(hand: Hand) -> 
         assert reply.status == GoalStatus.STATUS_SUCCEEDED
         assert reply.result.reached_goal and not reply.result.stalled
         assert reply.result.position == pytest.approx(0.0, abs=0.05)
-        assert max(hand.finger_angles()) < 0.06
-        assert hand.states[-1] == "idle"
+        # The result is the controller's view; this node's joint_states and grasp/state
+        # come on their own streams and can arrive a cycle or more after it.
+        wait_for(lambda: max(hand.finger_angles()) < 0.06 and hand.states[-1] == "idle", 5,
+                 f"joint_states with the fingers open and grasp/state idle (at the result: "
+                 f"{hand.finger_angles()}, {hand.states[-1]!r})")
 
     on_healthy_grasps(hand, attempt)
 

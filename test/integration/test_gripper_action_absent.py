@@ -16,7 +16,7 @@ import pytest
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from bricard_hand_driver.stack import NAMESPACE, Process, executable, wait_for
+from bricard_hand_driver.stack import NAMESPACE, Process, call_service, executable, wait_for
 from bricard_hand_driver.stack import ros_client_node as ros_test_node
 from bricard_hand_msgs_py import names, qos
 
@@ -45,9 +45,7 @@ def test_without_control_msgs_the_grasp_controller_runs_without_the_action(
             assert proc.log_text().count("gripper_cmd action off") == 1
             wait_for(lambda: states and states[-1] == "idle", 30, "grasp/state idle")
             client = node.create_client(Trigger, names.RELEASE)
-            assert client.wait_for_service(timeout_sec=20)
-            future = client.call_async(Trigger.Request())
-            reply = wait_for(lambda: future.result() if future.done() else None, 20, "release")
+            reply = call_service(client, Trigger.Request(), "release")
             assert reply.success, reply.message
     finally:
         proc.stop()

@@ -19,7 +19,14 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.sim.core import send_control
-from bricard_hand_driver.stack import Process, ros_client_node, start_hand, start_sim, wait_for
+from bricard_hand_driver.stack import (
+    Process,
+    call_service,
+    ros_client_node,
+    start_hand,
+    start_sim,
+    wait_for,
+)
 from bricard_hand_msgs_py import names, qos
 
 PALM_IDS = (1, 2, 3)
@@ -51,9 +58,7 @@ def hand(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
 
 
 def _call(client: Any) -> Trigger.Response:
-    assert client.wait_for_service(timeout_sec=10)
-    future = client.call_async(Trigger.Request())
-    return wait_for(lambda: future.result() if future.done() else None, 10, "service reply")
+    return call_service(client, Trigger.Request(), "service reply")
 
 
 def _control(hand: dict[str, Any], cmd: str, **args: Any) -> Any:

@@ -34,6 +34,7 @@ from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.stack import (
     NAMESPACE,
     Process,
+    call_service,
     executable,
     install_dir,
     start_sim,
@@ -89,17 +90,15 @@ def check_driver_on(ports: dict[str, Any], proc: Process) -> None:
         def active() -> bool:
             if not state.wait_for_service(timeout_sec=1.0):
                 return False
-            future = state.call_async(GetState.Request())
-            reply = wait_for(lambda: future.result() if future.done() else None, 10, "get_state")
+            reply = call_service(state, GetState.Request(), "get_state", resend_after=2.0)
             return reply.current_state.id == ACTIVE
 
         try:
             wait_for(active, 60, "the driver to be active")
         except TimeoutError:
             raise AssertionError(f"driver not active: {proc.log_text()[-3000:]}") from None
-        assert params.wait_for_service(timeout_sec=10)
-        future = params.call_async(GetParameters.Request(names=["servo_port", "sensor_port"]))
-        reply = wait_for(lambda: future.result() if future.done() else None, 10, "parameters")
+        reply = call_service(params, GetParameters.Request(names=["servo_port", "sensor_port"]),
+                             "parameters", resend_after=2.0)
         assert [v.string_value for v in reply.values] == [ports["servo_port"],
                                                           ports["sensor_port"]]
         wait_for(lambda: joints and forces, 30, "joint_states and finger_1/force")

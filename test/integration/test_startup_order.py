@@ -19,7 +19,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from bricard_hand_driver.stack import Process, ros_client_node, start_node, wait_for
+from bricard_hand_driver.stack import (
+    Process,
+    call_service,
+    ros_client_node,
+    start_node,
+    wait_for,
+)
 from bricard_hand_msgs_py import names, qos
 
 
@@ -62,9 +68,7 @@ def _targets_seen_after_subscribing(node: Any, height: float, delay: float) -> l
 def test_a_grasp_before_the_driver_listens_is_refused_with_the_reason(lone_nodes: Any) -> None:
     node, _ = lone_nodes
     client = node.create_client(Trigger, names.GRASP)
-    assert client.wait_for_service(timeout_sec=30)
-    future = client.call_async(Trigger.Request())
-    reply = wait_for(lambda: future.result() if future.done() else None, 10, "the grasp reply")
+    reply = call_service(client, Trigger.Request(), "the grasp reply", timeout=30)
     assert not reply.success
     assert "no driver" in reply.message and names.SERVO_TARGETS in reply.message
 

@@ -24,7 +24,15 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.sim.core import send_control
-from bricard_hand_driver.stack import LAYOUTS, Process, start_hand, start_sim, until_ready, wait_for
+from bricard_hand_driver.stack import (
+    LAYOUTS,
+    Process,
+    TriggerClients,
+    start_hand,
+    start_sim,
+    until_ready,
+    wait_for,
+)
 from bricard_hand_driver.stack import ros_client_node as ros_test_node
 from bricard_hand_msgs_py import names, qos
 
@@ -42,19 +50,13 @@ class Hand:
     stamped: list[list[tuple[float, float]]] = field(default_factory=lambda: [[], [], []])
     tare_status: list[tuple[float, Any]] = field(default_factory=list)
     states: list[str] = field(default_factory=list)
+    triggers: Any = None  # TriggerClients, made at start
 
     def control(self, cmd: str, **args: Any) -> Any:
         return send_control(self.ports["control"], {"cmd": cmd, **args})
 
     def call(self, service: str) -> Trigger.Response:
-        client = self.node.create_client(Trigger, service)
-        try:
-            assert client.wait_for_service(timeout_sec=20)
-            future = client.call_async(Trigger.Request())
-            return wait_for(lambda: future.result() if future.done() else None, 20,
-                            f"{service} reply")
-        finally:
-            self.node.destroy_client(client)
+        return self.triggers.call(service)
 
     def tare_values(self) -> dict[str, str]:
         return {kv.key: kv.value for kv in self.tare_status[-1][1].values}
@@ -116,6 +118,7 @@ def hand(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
     procs = start_hand(tmp, ports, request.param, {"diagnostics_rate": 5.0})
     with ros_test_node("test_tare") as node:
         h = Hand(ports, procs, node)
+        h.triggers = TriggerClients(node, names.TARE, names.GRASP, names.RELEASE)
         _watch(node, h)
         try:
             wait_for(lambda: all(h.forces), 60, "fingertip forces from the driver")

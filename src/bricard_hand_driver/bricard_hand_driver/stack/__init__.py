@@ -19,6 +19,8 @@ from .processes import (
     WS_ENV,
     Process,
     SpinThreadCalls,
+    TriggerClients,
+    call_service,
     executable,
     install_dir,
     layouts_arg,
@@ -34,7 +36,8 @@ from .processes import (
 
 __all__ = [
     "LAYOUTS", "LOAD_ENV", "NAMESPACE", "WS_ENV", "CpuLoad", "Process", "SpinThreadCalls",
-    "cpu_load", "executable", "install_dir", "isolate_ros_domain", "layouts_arg", "load_from_env",
-    "prepare_environment", "ros_client_node", "sim_args", "start_hand", "start_node", "start_sim",
-    "until_ready", "wait_for", "workspace_root",
+    "TriggerClients", "call_service", "cpu_load", "executable", "install_dir",
+    "isolate_ros_domain", "layouts_arg", "load_from_env", "prepare_environment",
+    "ros_client_node", "sim_args", "start_hand", "start_node", "start_sim", "until_ready",
+    "wait_for", "workspace_root",
 ]

@@ -19,6 +19,7 @@ import signal
 import subprocess
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -243,6 +244,54 @@ def until_ready(request: Callable[[], Any], timeout: float = 15.0, poll: float =
     return reply
 
 
+def call_service(client: Any, request: Any, what: str, timeout: float = 20.0,
+                 resend_after: float | None = None) -> Any:
+    """The reply to ``request`` on ``client`` (waiting for the service first), within ``timeout``.
+
+    ``resend_after``: for a request that may be made twice (a query, a parameter change, a
+    stop), the seconds after which it is sent again while no reply came.  rmw_fastrtps drops
+    a reply when the server has not matched the client's reply reader within 100 ms of the
+    request ("client will not receive response"): on a loaded host a new client's first
+    request can go unanswered, and the same request sent again, once discovery has finished,
+    is answered.  A request that must not run twice (a grasp, a tare) is sent once."""
+    deadline = time.monotonic() + timeout
+    if not client.wait_for_service(timeout_sec=timeout):
+        raise TimeoutError(f"{what}: {client.srv_name} not available after {timeout} s")
+    while True:
+        future = client.call_async(request)
+        wait = deadline if resend_after is None else min(deadline, time.monotonic() + resend_after)
+        while time.monotonic() < wait:
+            if future.done():
+                return future.result()
+            time.sleep(0.01)
+        if future.done():
+            return future.result()
+        client.remove_pending_request(future)
+        if time.monotonic() >= deadline:
+            raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+
+
+class TriggerClients:
+    """std_srvs/Trigger clients of one node, made when the test stack starts and kept.
+
+    A request that must not run twice (a grasp, a tare) is sent once (see
+    :func:`call_service`), so it goes out on a client the server has discovered long before:
+    the first reply to a client made just before its request is the one a loaded host drops."""
+
+    def __init__(self, node: Any, *services: str) -> None:
+        from std_srvs.srv import Trigger
+
+        self._node, self._type = node, Trigger
+        self._clients = {s: node.create_client(Trigger, s) for s in services}
+
+    def call(self, service: str, timeout: float = 20.0) -> Any:
+        """The reply of ``service`` (a client made now if it was not made at start)."""
+        if service not in self._clients:
+            self._clients[service] = self._node.create_client(self._type, service)
+        return call_service(self._clients[service], self._type.Request(), f"{service} reply",
+                            timeout)
+
+
 class SpinThreadCalls:
     """Runs callables on the thread that spins ``node`` and returns their results.
 
@@ -298,7 +347,13 @@ def ros_client_node(name: str = "bricard_client", namespace: str = NAMESPACE) ->
 
     def spin() -> None:
         while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - a failed callback must not end the spinning
+                # Printed like an uncaught exception, but the node keeps spinning: a dead spin
+                # thread would leave every later reply of the run unanswered.
+                if context.ok() and not stop.is_set():
+                    traceback.print_exc()
 
     thread = threading.Thread(target=spin, name=f"{name}-spin", daemon=True)
     thread.start()
