@@ -245,7 +245,7 @@ def until_ready(request: Callable[[], Any], timeout: float = 15.0, poll: float =
 
 
 def call_service(client: Any, request: Any, what: str, timeout: float = 20.0,
-                 resend_after: float | None = None) -> Any:
+                 resend_after: float | None = None, poll: float = 0.01) -> Any:
     """The reply to ``request`` on ``client`` (waiting for the service first), within ``timeout``.
 
     ``resend_after``: for a request that may be made twice (a query, a parameter change, a
@@ -263,7 +263,7 @@ def call_service(client: Any, request: Any, what: str, timeout: float = 20.0,
         while time.monotonic() < wait:
             if future.done():
                 return future.result()
-            time.sleep(0.01)
+            time.sleep(poll)
         if future.done():
             return future.result()
         client.remove_pending_request(future)

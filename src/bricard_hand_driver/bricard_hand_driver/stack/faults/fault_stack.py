@@ -51,6 +51,7 @@ from bricard_hand_driver.stack.processes import (
     LAYOUTS,
     NAMESPACE,
     Process,
+    call_service,
     ros_client_node,
     start_node,
     start_sim,
@@ -469,13 +470,12 @@ class FaultStack:
     def node(self) -> Any:
         return self._client
 
-    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
-        """A service call; raises TimeoutError when there is no server or no reply."""
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise TimeoutError(f"service {client.srv_name} not available")
-        future = client.call_async(request)
-        return wait_for(lambda: future.result() if future.done() else None, timeout,
-                        f"a reply from {client.srv_name}", poll=0.002)
+    def call(self, client: Any, request: Any, timeout: float = 10.0,
+             resend_after: float | None = None) -> Any:
+        """A service call; raises TimeoutError when there is no server or no reply
+        (``resend_after``: a request that may be made twice, see ``call_service``)."""
+        return call_service(client, request, f"a reply from {client.srv_name}", timeout,
+                            resend_after, poll=0.002)
 
     def _param_client(self, key: str, kind: str) -> Any:
         srv = {"set": SetParameters, "get": GetParameters}[kind]
@@ -489,12 +489,12 @@ class FaultStack:
     def set_param(self, key: str, name: str, value: Any) -> tuple[bool, str]:
         """Set one parameter of node ``key`` through its parameter service."""
         request = SetParameters.Request(parameters=[Parameter(name=name, value=param_value(value))])
-        result = self.call(self._param_client(key, "set"), request).results[0]
+        result = self.call(self._param_client(key, "set"), request, resend_after=2.0).results[0]
         return bool(result.successful), str(result.reason)
 
     def get_params(self, key: str, param_names: Sequence[str]) -> list[Any]:
         request = GetParameters.Request(names=list(param_names))
-        reply = self.call(self._param_client(key, "get"), request)
+        reply = self.call(self._param_client(key, "get"), request, resend_after=2.0)
         return [from_param_value(v) for v in reply.values]
 
     # -- the simulator ---------------------------------------------------------------------------
