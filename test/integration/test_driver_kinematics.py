@@ -166,11 +166,13 @@ def test_04_bad_commands_are_refused_and_never_reach_the_bus(hand: Hand) -> None
         hand.targets_pub.publish(msg)
     time.sleep(1.0)
     assert hand.goals(since=mark) == []
-    kin_log = hand.kinematics.log_text()
-    assert "palm/height_cmd refused" in kin_log and "outside the workspace" in kin_log
-    assert "palm/mode_cmd refused" in kin_log and "allowed: closed, half, open" in kin_log
-    drv_log = hand.driver.log_text()
-    assert "servo/targets refused, nothing written" in drv_log
+    # Each refusal is logged as its message is taken: on a loaded host, maybe after the sleep.
+    for proc, words in ((hand.kinematics, ("palm/height_cmd refused", "outside the workspace",
+                                           "palm/mode_cmd refused",
+                                           "allowed: closed, half, open")),
+                        (hand.driver, ("servo/targets refused, nothing written",))):
+        wait_for(lambda proc=proc, words=words: all(w in proc.log_text() for w in words), 10,
+                 f"{words} in the log")
     assert hand.driver.alive() and hand.kinematics.alive()
 
 

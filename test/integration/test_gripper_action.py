@@ -279,7 +279,7 @@ def test_a_new_goal_pre_empts_the_running_one(hand: Hand) -> None:
         assert hand.result(first).status == GoalStatus.STATUS_ABORTED
         reply = hand.result(second)
         assert reply.status == GoalStatus.STATUS_SUCCEEDED and reply.result.reached_goal
-        assert "pre-empted by a newer goal" in hand.log()
+        wait_for(lambda: "pre-empted by a newer goal" in hand.log(), 10, "the pre-emption logged")
 
     on_healthy_grasps(hand, attempt)
 
@@ -321,7 +321,8 @@ def test_a_service_request_ends_a_running_goal(hand: Hand) -> None:
         assert hand.call(names.RELEASE).success
         reply = hand.result(handle)
         assert reply.status == GoalStatus.STATUS_ABORTED
-        assert "superseded by a release request" in hand.log()
+        wait_for(lambda: "superseded by a release request" in hand.log(), 10,
+                 "the release's superseding logged")
         wait_for(lambda: hand.states[-1] == "idle", 20, "released")
 
     on_healthy_grasps(hand, attempt)
