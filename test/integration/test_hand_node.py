@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
@@ -84,8 +85,12 @@ def test_grasp_goals_are_on_servo_applied_targets_and_reach_the_bus_once(
     servo/applied_targets for whoever watches; each reaches the bus once."""
     node = hand["node"]
     seen: list[JointState] = []
-    sub = node.create_subscription(JointState, names.SERVO_APPLIED_TARGETS, seen.append,
-                                   qos.COMMAND)
+    # Every message counted: with the interface's depth of 10, a client whose executor falls
+    # behind the grasp's goal stream (hundreds a second) loses the oldest, and the count of
+    # bus writes per message seen grows (seen: 1149 finger writes, 319 messages taken).
+    every = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=qos.COMMAND.reliability,
+                       durability=qos.COMMAND.durability)
+    sub = node.create_subscription(JointState, names.SERVO_APPLIED_TARGETS, seen.append, every)
     grasp = node.create_client(Trigger, names.GRASP)
     release = node.create_client(Trigger, names.RELEASE)
     try:
