@@ -259,10 +259,8 @@ def call_service(client: Any, request: Any, what: str, timeout: float = 20.0,
         raise TimeoutError(f"{what}: {client.srv_name} not available after {timeout} s")
     while True:
         future = client.call_async(request)
-        wait = deadline if resend_after is None else min(deadline, time.monotonic() + resend_after)
-        while time.monotonic() < wait:
-            if future.done():
-                return future.result()
+        end = deadline if resend_after is None else min(deadline, time.monotonic() + resend_after)
+        while not future.done() and time.monotonic() < end:
             time.sleep(poll)
         if future.done():
             return future.result()
