@@ -2,13 +2,15 @@
 
 Starts ``hardware_sim`` and the hand's nodes (``--layout composed``: ``hand_node``;
 ``separate``: the three executables) from install/, subscribes to joint_states and the three
-fingertip forces (what a typical consumer reads), waits ``--settle`` seconds, then samples
+fingertip forces (what a typical consumer reads), optionally sends ``--commands HZ`` palm
+heights and finger target sets a second each (what a teleoperation client sends), waits
+``--settle`` seconds, then samples
 every node process with ``py-spy record --gil`` (the thread holding the GIL: Python at work)
 for ``--seconds`` and prints, per process, its CPU share (from /proc) and where the samples
 fell: by thread entry point, and by the innermost frame of the project's code or rclpy.
 
     .venv/bin/pip install py-spy   # not a dependency of the project
-    .venv/bin/python tools/profile_idle.py [--layout composed] [--seconds 10]
+    .venv/bin/python tools/profile_idle.py [--layout composed] [--seconds 10] [--commands 100]
 
 Needs permission to ptrace the nodes (root, or kernel.yama.ptrace_scope = 0).
 """
@@ -22,6 +24,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -31,6 +34,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
 
 from bricard_hand_driver.stack import (  # noqa: E402
     LAYOUTS,
@@ -57,12 +61,31 @@ def _name(frame: str) -> str:
     return f"{func} ({where.rsplit(':', 1)[0].rsplit('/', 1)[-1]})" if where else func
 
 
-def summarise(raw: Path, top: int) -> tuple[list[tuple[str, float]], list[tuple[str, float]]]:
+def send_commands(node: object, rate_hz: float, stop: threading.Event) -> None:
+    """Palm heights and finger target sets at ``rate_hz`` each, sweeping their ranges."""
+    heights = node.create_publisher(Float64, names.PALM_HEIGHT_CMD, qos.COMMAND)
+    targets = node.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
+    msg = JointState(name=list(names.FINGER_SERVOS), position=[0.0] * 3)
+    k = 0
+    while not stop.wait(1.0 / rate_hz):
+        phase = (k % 200) / 200
+        heights.publish(Float64(data=0.055 + 0.02 * phase))
+        msg.position = [0.5 + 0.5 * phase] * 3
+        targets.publish(msg)
+        k += 1
+
+
+Shares = list[tuple[str, float]]
+
+
+def summarise(raw: Path, top: int) -> tuple[Shares, Shares, Shares]:
     """py-spy raw output (``frame;frame;... count`` lines) -> the shares of each thread's
-    entry point (the first project or rclpy frame) and of each innermost project/rclpy
-    function (with the library call it was in, if any)."""
+    entry point (the first project or rclpy frame), of each innermost project/rclpy
+    function (with the library call it was in, if any), and of each innermost function of
+    the project itself (who asked rclpy for the work)."""
     roots: collections.Counter[str] = collections.Counter()
     leaves: collections.Counter[str] = collections.Counter()
+    callers: collections.Counter[str] = collections.Counter()
     total = 0
     for line in raw.read_text().splitlines():
         stack, _, n = line.rpartition(" ")
@@ -78,11 +101,13 @@ def summarise(raw: Path, top: int) -> tuple[list[tuple[str, float]], list[tuple[
         if own and own[-1] != frames[-1]:
             key = f"{key} -> {frames[-1].split(' (')[0]}"
         leaves[key] += int(n)
+        project = [f for f in frames if OWN[0] in f]
+        callers[_name(project[-1]) if project else "rclpy executor (no project frame)"] += int(n)
         total += int(n)
     if not total:
-        return [], []
-    return ([(k, v / total) for k, v in roots.most_common(top)],
-            [(k, v / total) for k, v in leaves.most_common(top)])
+        return [], [], []
+    return tuple([(k, v / total) for k, v in counter.most_common(top)]  # type: ignore[return-value]
+                 for counter in (roots, leaves, callers))
 
 
 def main() -> int:
@@ -92,6 +117,8 @@ def main() -> int:
     parser.add_argument("--settle", type=float, default=3.0)
     parser.add_argument("--rate", type=int, default=200, help="py-spy samples per second")
     parser.add_argument("--top", type=int, default=15)
+    parser.add_argument("--commands", type=float, default=0.0, metavar="HZ",
+                        help="palm heights and finger target sets sent per second (0: none)")
     args = parser.parse_args()
     pyspy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     if not Path(pyspy).exists():
@@ -109,6 +136,10 @@ def main() -> int:
                 for topic in names.FINGER_FORCES:
                     node.create_subscription(WrenchStamped, topic, lambda _m: None, qos.STATE)
                 wait_for(lambda: len(seen) > 10, 30, "joint_states")
+                stop = threading.Event()
+                if args.commands > 0:
+                    threading.Thread(target=send_commands, args=(node, args.commands, stop),
+                                     daemon=True).start()
                 time.sleep(args.settle)
                 spies = []
                 cpu0 = {}
@@ -125,11 +156,14 @@ def main() -> int:
                     spy.wait(timeout=args.seconds + 60)
                 wall = time.monotonic() - wall0
                 cpu = {p: 100 * (cpu_seconds(p.popen.pid) - cpu0[p]) / wall for p in procs}
+                stop.set()
         finally:
             for proc in (*reversed(procs), sim):
                 proc.stop()
         load = os.getloadavg()
-        print(f"layout {args.layout}, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+        commands = f", {args.commands:g} commands/s a stream" if args.commands else ""
+        print(f"layout {args.layout}{commands}, load average "
+              f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
         for p, out, spy in spies:
             name = p.cmd[0].rsplit("/", 1)[-1]
             print(f"\n{name}: {cpu[p]:.1f} % of a core over {wall:.1f} s "
@@ -138,12 +172,15 @@ def main() -> int:
                 err = spy.stderr.read().decode() if spy.stderr else ""
                 print(f"  no samples: {err.strip()[-300:]}")
                 continue
-            roots, leaves = summarise(out, args.top)
+            roots, leaves, callers = summarise(out, args.top)
             print("  by thread (entry point):")
             for key, share in roots:
                 print(f"    {100 * share:5.1f} %  {key}")
             print("  by function (innermost project or rclpy frame):")
             for key, share in leaves:
+                print(f"    {100 * share:5.1f} %  {key}")
+            print("  by project function (innermost frame of the hand's own code):")
+            for key, share in callers:
                 print(f"    {100 * share:5.1f} %  {key}")
     return 0
 

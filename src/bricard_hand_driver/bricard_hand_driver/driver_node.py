@@ -31,6 +31,7 @@ is above ``sensor.max_tare_n``; the offsets are in /diagnostics ("sensor tare").
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 import threading
 import time
@@ -42,9 +43,9 @@ from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.task import Future
+from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
@@ -128,6 +129,8 @@ TARE_PARAMS = [
 #: How long after its averaging window a tare may take to end before it is given up [s]
 #: (the stream stalled): the old zero stays.
 TARE_SLACK_S = 1.0
+#: How often a waiting tare call looks whether its window has ended [s].
+TARE_POLL_S = 0.02
 #: How long the tare on start waits for a fresh fingertip stream after activation [s]: the
 #: Nano resets when its port opens and streams about 2 s later.
 TARE_ON_START_WAIT_S = 10.0
@@ -140,7 +143,8 @@ class _TareWait:
     previous: TareResult | None  # the result it replaces
     deadline: float  # monotonic [s]
     why: str  # "tare service" or "tare on start"
-    future: Future | None  # the service call's, or None for the tare on start
+    #: the service call's reply (ok, message), or None for the tare on start
+    future: concurrent.futures.Future[tuple[bool, str]] | None
 
 
 class DriverNode(LifecycleNode):
@@ -707,8 +711,10 @@ class DriverNode(LifecycleNode):
         no raw force above ``max_tare_n``); the tare on start also needs every finger open
         (:func:`~.sensor.tare.fingers_open`) and waits for the first samples (a Nano boots
         about 2 s after its port opens).  The service replies when the averaging window has
-        ended, without holding the executor: its coroutine waits on a future that a 20 Hz
-        timer (running only while a tare is pending) completes.
+        ended, without holding the executor: it runs on a node and a thread of its own
+        (``<driver>_tare``, same namespace), whose callback waits for the window; rclpy's
+        EventsExecutor that spins the driver runs no coroutine service callbacks.  The tare
+        on start is finished by a 20 Hz timer that runs only while it is pending.
         """
         self.tare_params = declare_all(self, TARE_PARAMS, read_only=True)
         self._grasp_state = ""
@@ -717,30 +723,60 @@ class DriverNode(LifecycleNode):
         self._tare_on_start_until = -float("inf")
         self._tare_note = "configured offsets (no tare yet)"
         self._tare_ok: bool | None = None
+        self._tare_lock = threading.Lock()  # the waits: service thread and executor thread
         self.create_subscription(String, names.GRASP_STATE, self._on_grasp_state, qos.LATCHED)
-        # A group of its own: the service's coroutine holds it while it waits for the window.
-        self.create_service(Trigger, names.TARE, self._on_tare,
-                            callback_group=MutuallyExclusiveCallbackGroup())
+        self._tare_node = Node(f"{self.get_name()}_tare", namespace=self.get_namespace(),
+                               context=self.context, start_parameter_services=False)
+        self._tare_node.create_service(Trigger, names.TARE, self._on_tare)
+        self._tare_executor = SingleThreadedExecutor(context=self.context)
+        self._tare_executor.add_node(self._tare_node)
+        self._tare_spinning = threading.Event()
+        self._tare_spinning.set()
+        self._tare_thread = threading.Thread(target=self._spin_tare_service, name="tare-service",
+                                             daemon=True)
+        self._tare_thread.start()
         self._tare_timer = self.create_timer(0.05, self._tare_tick)
         self._tare_timer.cancel()
         self.diagnostics.add("sensor tare", self._tare_task)
 
+    def _spin_tare_service(self) -> None:
+        while self._tare_spinning.is_set() and self.context.ok():
+            try:
+                self._tare_executor.spin_once(timeout_sec=0.2)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                return
+
+    def destroy_node(self) -> None:
+        """The tare service's node and thread go first."""
+        self._tare_spinning.clear()
+        self._tare_thread.join(timeout=2.0)
+        self._tare_executor.shutdown(timeout_sec=1.0)
+        self._tare_node.destroy_node()
+        super().destroy_node()
+
     def _on_grasp_state(self, msg: String) -> None:
         self._grasp_state = msg.data
 
-    async def _on_tare(self, _req: Trigger.Request, response: Trigger.Response
-                       ) -> Trigger.Response:
-        future: Future = Future()
-        refused = self._begin_tare("tare service", future)
+    def _on_tare(self, _req: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """The tare service (on its own thread): start a tare, reply once its window ended,
+        it was refused, or the driver stopped (every wait ends by its deadline)."""
+        reply: concurrent.futures.Future[tuple[bool, str]] = concurrent.futures.Future()
+        with self._tare_lock:
+            refused = self._begin_tare("tare service", reply)
         if refused is not None:
             response.success, response.message = False, f"tare refused: {refused}"
             self.get_logger().warning(response.message)
             return response
-        response.success, response.message = await future
+        while not reply.done():
+            time.sleep(TARE_POLL_S)
+            with self._tare_lock:
+                self._settle_tares(service=True)
+        response.success, response.message = reply.result()
         return response
 
-    def _begin_tare(self, why: str, future: Future | None) -> str | None:
-        """Start a tare now, or say why not."""
+    def _begin_tare(self, why: str,
+                    future: concurrent.futures.Future[tuple[bool, str]] | None) -> str | None:
+        """Start a tare now, or say why not (``_tare_lock`` held)."""
         io = self.io
         if io is None or io.sensor is None:
             return "the driver is not configured"
@@ -755,16 +791,27 @@ class DriverNode(LifecycleNode):
         previous = io.start_tare()
         deadline = now + self.calibration.tare_duration_s + TARE_SLACK_S
         self._tare_waits.append(_TareWait(previous, deadline, why, future))
-        self._tare_timer.reset()
         return None
 
     def _tare_tick(self) -> None:
-        """Start the tare on start when it can run; finish tares whose window ended."""
+        """Start the tare on start when it can run; finish it when its window ended."""
+        with self._tare_lock:
+            io = self.io
+            if self._tare_on_start_pending and io is not None and io.sensor is not None:
+                self._try_tare_on_start(io)
+            self._settle_tares(service=False)
+            if not self._tare_on_start_pending and not any(
+                    w.future is None for w in self._tare_waits):
+                self._tare_timer.cancel()
+
+    def _settle_tares(self, service: bool) -> None:
+        """Finish the service's tares (``service``) or the tare on start, where the window
+        ended or the deadline passed (``_tare_lock`` held)."""
         io = self.io
-        if self._tare_on_start_pending and io is not None and io.sensor is not None:
-            self._try_tare_on_start(io)
         now = time.monotonic()
         for wait in list(self._tare_waits):
+            if (wait.future is not None) != service:
+                continue
             result = io.tare_done(wait.previous) if io is not None else None
             if result is None and now <= wait.deadline:
                 continue
@@ -780,8 +827,6 @@ class DriverNode(LifecycleNode):
             else:
                 ok, message = False, f"tare refused: {result.reason}; the old zero stays"
             self._finish_tare(wait, ok, message)
-        if not self._tare_waits and not self._tare_on_start_pending:
-            self._tare_timer.cancel()
 
     def _try_tare_on_start(self, io: HandIO) -> None:
         now = time.monotonic()
@@ -811,12 +856,13 @@ class DriverNode(LifecycleNode):
 
     def _end_tares(self, why: str) -> None:
         """Answer every waiting tare call (the driver stops or leaves active)."""
-        self._tare_on_start_pending = False
-        for wait in self._tare_waits:
-            self._finish_tare(wait, False, f"{why}: no tare")
-        self._tare_waits.clear()
-        if self.io is not None:
-            self.io.cancel_tare()
+        with self._tare_lock:
+            self._tare_on_start_pending = False
+            for wait in self._tare_waits:
+                self._finish_tare(wait, False, f"{why}: no tare")
+            self._tare_waits.clear()
+            if self.io is not None:
+                self.io.cancel_tare()
 
     def _tare_task(self, stat: StatusBuilder) -> None:
         io = self.io
@@ -875,7 +921,7 @@ def close_driver(node: DriverNode) -> None:
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(DriverNode, args, make_executor=SingleThreadedExecutor, close=close_driver)
+    run_node(DriverNode, args, close=close_driver)
 
 
 if __name__ == "__main__":
