@@ -11,6 +11,10 @@ Imported by ``bench/latency.py`` and ``bench/grasp.py`` (this file is not a benc
   simulator the hand then runs on (:func:`measure_bus_write`);
 - **bare node CPU**: a bare rclpy node (``python bench/_floors.py publish ...``) publishing
   the topics the hand publishes, at the same rates, with reused messages (:func:`run_bare_node`).
+
+Both child processes spin on the executor the hand's nodes spin on
+(``bricard_hand_msgs_py.runtime``: rclpy's EventsExecutor, or what ``BRICARD_HAND_EXECUTOR``
+chooses), so that a floor is never slower than the hand for a reason of its executor alone.
 """
 
 from __future__ import annotations
@@ -128,9 +132,12 @@ def _hop_main(args: argparse.Namespace) -> int:
     from std_msgs.msg import Float64
 
     from bricard_hand_msgs_py import qos
+    from bricard_hand_msgs_py.runtime import executor_choice, make_executor
 
     rclpy.init()
     node = rclpy.create_node("bench_floor_hop", namespace=NAMESPACE)
+    executor = make_executor(executor_choice())
+    executor.add_node(node)
     hops: list[float] = []
 
     def on_msg(msg: Float64) -> None:
@@ -140,8 +147,9 @@ def _hop_main(args: argparse.Namespace) -> int:
     print("ready", flush=True)
     deadline = time.monotonic() + 120
     while len(hops) < args.count and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.1)
+        executor.spin_once(timeout_sec=0.1)
     print(json.dumps({"hops_ms": hops[: args.count]}), flush=True)
+    executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
@@ -151,10 +159,10 @@ def _publish_main(args: argparse.Namespace) -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     from bricard_hand_msgs_py import names, qos
+    from bricard_hand_msgs_py.runtime import executor_choice, make_executor
 
     rclpy.init()
     node = rclpy.create_node("bench_floor_publisher", namespace=NAMESPACE)
@@ -183,7 +191,7 @@ def _publish_main(args: argparse.Namespace) -> int:
     node.create_timer(1.0 / args.joint_rate, publish_joints)
     node.create_timer(1.0 / args.force_rate, publish_forces)
     node.create_timer(1.0, lambda: diag_pub.publish(diagnostics))
-    executor = SingleThreadedExecutor()
+    executor = make_executor(executor_choice())
     executor.add_node(node)
     end = time.monotonic() + 2.0  # start-up and discovery, not counted
     while time.monotonic() < end:
@@ -194,6 +202,7 @@ def _publish_main(args: argparse.Namespace) -> int:
         executor.spin_once(timeout_sec=0.1)
     cpu = 100 * (time.process_time() - cpu0) / (time.monotonic() - wall0)
     print(json.dumps({"cpu_pct": cpu}), flush=True)
+    executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
