@@ -33,6 +33,7 @@ from types import FrameType
 from typing import Any
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -52,16 +53,16 @@ def executor_choice() -> str:
     return choice
 
 
-def make_executor(choice: str) -> Executor:
+def make_executor(choice: str, context: Context | None = None) -> Executor:
     """rclpy's EventsExecutor for ``events`` (its SingleThreadedExecutor where this rclpy has
-    none), the SingleThreadedExecutor for ``single``."""
+    none), the SingleThreadedExecutor for ``single``; on ``context`` (default: rclpy's)."""
     if choice == "events":
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:
-            return SingleThreadedExecutor()
-        return EventsExecutor()
-    return SingleThreadedExecutor()
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def run_node(

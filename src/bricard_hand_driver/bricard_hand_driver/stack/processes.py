@@ -331,15 +331,23 @@ class SpinThreadCalls:
 
 
 @contextlib.contextmanager
-def ros_client_node(name: str = "bricard_client", namespace: str = NAMESPACE) -> Iterator[Any]:
-    """An rclpy node (in ``namespace``) spun in a background thread; yields it."""
+def ros_client_node(name: str = "bricard_client", namespace: str = NAMESPACE,
+                    executor_kind: str = "single") -> Iterator[Any]:
+    """An rclpy node (in ``namespace``) spun in a background thread; yields it.
+
+    ``executor_kind`` is one of ``bricard_hand_msgs_py.runtime.EXECUTORS``: ``single`` (rclpy's
+    SingleThreadedExecutor, the default: action clients need its guard conditions) or
+    ``events`` for a client that takes the hand's high-rate topics on a loaded host and must
+    not be slower than the hand (on the SingleThreadedExecutor, the fault suite's client,
+    taking joint_states, palm/state and three forces, fell 10 s behind them at load 2)."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+
+    from bricard_hand_msgs_py.runtime import make_executor
 
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node(name, namespace=namespace, context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(executor_kind, context)
     executor.add_node(node)
     stop = threading.Event()
 

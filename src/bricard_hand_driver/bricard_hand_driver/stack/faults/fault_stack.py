@@ -61,6 +61,7 @@ from bricard_hand_driver.stack.processes import (
 from bricard_hand_kinematics.config import palm_from_params, palm_params
 from bricard_hand_kinematics.workspace import PalmWorkspace
 from bricard_hand_msgs_py import names, qos
+from bricard_hand_msgs_py.runtime import executor_choice
 
 from . import cdr
 
@@ -403,7 +404,10 @@ class FaultStack:
 
     # -- the client node ------------------------------------------------------------------------
     def _start_client(self) -> None:
-        self._client_cm = ros_client_node(f"fault_suite_{os.getpid()}_{self.runs}")
+        # the hand's executor (rclpy's EventsExecutor unless BRICARD_HAND_EXECUTOR says
+        # otherwise): this client takes every high-rate topic the hand publishes
+        self._client_cm = ros_client_node(f"fault_suite_{os.getpid()}_{self.runs}",
+                                          executor_kind=executor_choice())
         node = self._client = self._client_cm.__enter__()
         now = time.monotonic
 
