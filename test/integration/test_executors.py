@@ -1,11 +1,13 @@
 """The hand on both executors ``BRICARD_HAND_EXECUTOR`` chooses, and a refused choice.
 
 The nodes spin on rclpy's EventsExecutor by default and on the SingleThreadedExecutor with
-``BRICARD_HAND_EXECUTOR=single`` (``bricard_hand_msgs_py.runtime``).  On each, ``hand_node``
-logs the executor it runs, takes a palm height and a finger target to the bus, answers the
-``tare`` service (which waits for its window on a thread of its own) and a grasp, and ends
-with exit code 0 on SIGINT.  Any other value stops the process before it starts a node, with
-exit code 2 and the values allowed.
+``BRICARD_HAND_EXECUTOR=single`` (``bricard_hand_msgs_py.runtime``).  On each (``hand_node``
+on both, the three executables on the EventsExecutor) every process logs the executor it
+runs, the driver starts itself (its lifecycle's auto-start timer), a subscriber that joins
+late still gets the latched ``grasp/state``, a palm height and a finger target reach the
+bus, the ``tare`` service (which waits for its window on a thread of its own) and a grasp
+are answered, and every process ends with exit code 0 on SIGINT.  Any other value stops the
+process before it starts a node, with exit code 2 and the values allowed.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from typing import Any
 
 import pytest
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.feetech.units import rad_to_ticks
@@ -48,31 +50,46 @@ def test_the_choice_is_read_from_the_environment(monkeypatch: pytest.MonkeyPatch
         executor_choice()
 
 
-@pytest.fixture(scope="module", params=sorted(EXECUTOR_CLASS))
+@pytest.fixture(scope="module", params=[("events", "composed"), ("events", "separate"),
+                                        ("single", "composed")], ids="-".join)
 def hand(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
-         ) -> Iterator[tuple[str, dict[str, Any], Process, Any, TriggerClients]]:
-    choice = request.param
-    tmp = tmp_path_factory.mktemp(f"executor-{choice}")
+         ) -> Iterator[tuple[str, dict[str, Any], list[Process], Any, TriggerClients]]:
+    choice, layout = request.param
+    tmp = tmp_path_factory.mktemp(f"executor-{choice}-{layout}")
     with pytest.MonkeyPatch.context() as env:
         env.setenv(EXECUTOR_ENV, choice)
         sim, ports = start_sim(tmp)
-        (proc,) = start_hand(tmp, ports, "composed")
+        procs = start_hand(tmp, ports, layout)
     try:
-        with ros_test_node(f"test_executor_{choice}") as node:
+        with ros_test_node(f"test_executor_{choice}_{layout}") as node:
             seen: list[JointState] = []
             node.create_subscription(JointState, names.JOINT_STATES, seen.append, qos.STATE)
             triggers = TriggerClients(node, names.TARE, names.GRASP, names.RELEASE)
-            wait_for(lambda: seen, 60, "joint_states from hand_node")
-            yield choice, ports, proc, node, triggers
+            wait_for(lambda: seen, 60, "joint_states from the driver (it started itself)")
+            yield choice, ports, procs, node, triggers
     finally:
-        proc.stop()
+        for proc in reversed(procs):
+            proc.stop()
         sim.stop()
 
 
-def test_the_process_logs_its_executor(hand: tuple) -> None:
-    choice, _, proc, _, _ = hand
-    wait_for(lambda: f"executor: {EXECUTOR_CLASS[choice]}" in proc.log_text(), 20,
-             f"the executor line ({EXECUTOR_CLASS[choice]}) in the hand_node log")
+def test_every_process_logs_its_executor(hand: tuple) -> None:
+    choice, _, procs, _, _ = hand
+    for proc in procs:
+        wait_for(lambda p=proc: f"executor: {EXECUTOR_CLASS[choice]}" in p.log_text(), 20,
+                 f"the executor line ({EXECUTOR_CLASS[choice]}) in {proc.cmd[0]}'s log")
+
+
+def test_a_late_subscriber_gets_the_latched_grasp_state(hand: tuple) -> None:
+    *_, node, _ = hand
+    time.sleep(1.0)  # the state was published at start, well before this subscriber
+    states: list[str] = []
+    # kept to the end: destroyed while the node spins, a subscription can take the spin
+    # thread's wait down with it
+    node.create_subscription(String, names.GRASP_STATE, lambda m: states.append(m.data),
+                             qos.LATCHED)
+    wait_for(lambda: states, 20, "the latched grasp/state")
+    assert states[0] == "idle", states
 
 
 def test_commands_reach_the_bus(hand: tuple) -> None:
@@ -98,8 +115,8 @@ def test_commands_reach_the_bus(hand: tuple) -> None:
 
 
 def test_the_tare_service_answers_after_its_window(hand: tuple) -> None:
-    *_, triggers = hand
-    wait_for(lambda: "tare on start" in hand[2].log_text(), 30, "the tare on start")
+    _, _, procs, _, triggers = hand
+    wait_for(lambda: "tare on start" in procs[0].log_text(), 30, "the tare on start")
     start = time.monotonic()
     reply: Trigger.Response = triggers.call(names.TARE)
     assert reply.success and reply.message.startswith("tared: offsets"), reply.message
@@ -113,9 +130,10 @@ def test_a_grasp_and_a_release_are_answered(hand: tuple) -> None:
     wait_for(lambda: triggers.call(names.RELEASE).success, 20, "a release accepted", poll=0.2)
 
 
-def test_sigint_ends_the_process_with_0(hand: tuple) -> None:
-    _, _, proc, _, _ = hand
-    assert proc.stop() == 0, proc.log_text()[-2000:]
+def test_sigint_ends_every_process_with_0(hand: tuple) -> None:
+    _, _, procs, _, _ = hand
+    for proc in reversed(procs):
+        assert proc.stop() == 0, proc.log_text()[-2000:]
 
 
 def test_an_unknown_executor_is_refused(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
