@@ -49,7 +49,14 @@ def _child(args: list[str]) -> subprocess.Popen[str]:
 
 def measure_hop(node: Any, count: int = 200, period_s: float = 0.02,
                 topic: str = "bench_floor/hop") -> dict[str, float]:
-    """p50/p99 [ms] of one publisher -> subscriber hop between two processes (COMMAND QoS).
+    """p50/p99 [ms] of one publisher -> subscriber hop between two processes (COMMAND QoS)."""
+    hops = hop_samples(node, count, period_s, topic)
+    return {"p50": statistics.median(hops), "p99": percentile(hops, 99), "n": float(len(hops))}
+
+
+def hop_samples(node: Any, count: int = 200, period_s: float = 0.02,
+                topic: str = "bench_floor/hop") -> list[float]:
+    """``count`` publisher -> subscriber hops [ms] between two processes (COMMAND QoS).
 
     ``node`` is the bench's client node (spun in its own thread); the subscriber is a fresh
     process.  Messages go out at ``period_s``, as the bench's commands do.
@@ -78,8 +85,7 @@ def measure_hop(node: Any, count: int = 200, period_s: float = 0.02,
     finally:
         if sub.poll() is None:
             sub.kill()
-    hops = json.loads(out.strip().splitlines()[-1])["hops_ms"]
-    return {"p50": statistics.median(hops), "p99": percentile(hops, 99), "n": float(len(hops))}
+    return [float(h) for h in json.loads(out.strip().splitlines()[-1])["hops_ms"]]
 
 
 def measure_bus_write(servo_port: str, control: str, ids: Sequence[int],

@@ -11,8 +11,10 @@ three executables; the grasp controller idles in both), and per layout measures:
 - its **floor**: the DDS hops on that path (one in ``hand_node``, where the kinematics node
   hands its targets straight to the driver; two between three processes), each a bare rclpy
   publisher -> subscriber hop between two processes with the same QoS, measured while the
-  hand runs, plus one SYNC WRITE of three goals into the same simulator, measured before the
-  hand starts; ``cmd_to_bus_ratio_p50/p99`` = latency / floor at that percentile;
+  hand runs, in ``--rounds`` rounds that alternate with the rounds of commands (so that a
+  moment of a busy host falls on both alike), plus one SYNC WRITE of three goals into the
+  same simulator, measured before the hand starts; ``cmd_to_bus_ratio_p50/p99`` = latency /
+  floor at that percentile;
 - the bus cycle rate, counted from joint_states;
 - **CPU**: per node process from /proc while the commands stream, and while the hand idles
   (``--idle-seconds``, no command, this process subscribed to joint_states and the three
@@ -51,7 +53,7 @@ from bricard_hand_driver.stack import (
 from bricard_hand_msgs_py import names, qos
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _floors, beside this file
-from _floors import measure_bus_write, measure_hop, percentile, run_bare_node  # noqa: E402
+from _floors import hop_samples, measure_bus_write, percentile, run_bare_node  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,21 +89,30 @@ def measure(layout: str, args: argparse.Namespace) -> dict[str, Any]:
                 pub = node.create_publisher(Float64, names.PALM_HEIGHT_CMD, qos.COMMAND)
                 wait_for(lambda: len(stamps) > 10, 30, "joint_states")
                 wait_for(lambda: pub.get_subscription_count() > 0, 10, "kinematics node")
-                hop = measure_hop(node, count=args.hops)
-                time.sleep(1.0)
-                cpu0 = {p: cpu_seconds(p.popen.pid) for p in procs}
-                wall0 = time.monotonic()
-                n_stamps0 = len(stamps)
+                hops: list[float] = []
                 sent: list[float] = []
-                for i in range(args.commands):
-                    sent.append(time.monotonic())
-                    pub.publish(Float64(data=heights[i % 2]))
-                    time.sleep(args.period)
-                time.sleep(0.5)
-                wall = time.monotonic() - wall0
-                cycle_hz = (len(stamps) - n_stamps0) / wall
-                cpu = {_name(p): 100 * (cpu_seconds(p.popen.pid) - c) / wall
-                       for p, c in cpu0.items()}
+                cpu = {_name(p): 0.0 for p in procs}  # CPU seconds, then % over the rounds
+                wall = 0.0
+                n_cycles = 0
+                for r in range(args.rounds):  # floor and figure alternate, same conditions
+                    hops += hop_samples(node, count=share(args.hops, args.rounds, r))
+                    time.sleep(0.5)
+                    cpu0 = {p: cpu_seconds(p.popen.pid) for p in procs}
+                    wall0 = time.monotonic()
+                    n_stamps0 = len(stamps)
+                    for _ in range(share(args.commands, args.rounds, r)):
+                        sent.append(time.monotonic())
+                        pub.publish(Float64(data=heights[len(sent) % 2]))
+                        time.sleep(args.period)
+                    time.sleep(0.5)
+                    wall += time.monotonic() - wall0
+                    n_cycles += len(stamps) - n_stamps0
+                    for p, c in cpu0.items():
+                        cpu[_name(p)] += cpu_seconds(p.popen.pid) - c
+                hop = {"p50": statistics.median(hops), "p99": percentile(hops, 99),
+                       "n": float(len(hops))}
+                cycle_hz = n_cycles / wall
+                cpu = {k: 100 * v / wall for k, v in cpu.items()}
                 log = send_control(ports["control"], {"cmd": "servo_goal_log", "since": sent[0]})
                 subscribe_consumer(node, joints=False)
                 time.sleep(1.0)  # the last palm move settles, the new subscriptions match
@@ -130,6 +141,12 @@ def measure(layout: str, args: argparse.Namespace) -> dict[str, Any]:
     return {"layout": layout, "sent": len(sent), "latencies": latencies, "cycle_hz": cycle_hz,
             "cpu": cpu, "idle_cpu": idle, "floor_cpu": floor_cpu, "hop": hop,
             "bus_write": bus_write, "hops": hops, "floor": floor}
+
+
+def share(total: int, rounds: int, r: int) -> int:
+    """Round ``r``'s part of ``total`` items split over ``rounds`` (the first ones take the
+    remainder)."""
+    return total // rounds + (1 if r < total % rounds else 0)
 
 
 def subscribe_consumer(node: Any, joints: bool = True) -> None:
@@ -184,12 +201,16 @@ def main() -> int:
     parser.add_argument("--commands", type=int, default=300)
     parser.add_argument("--period", type=float, default=0.02, help="seconds between commands")
     parser.add_argument("--hops", type=int, default=200, help="messages timed for the DDS floor")
+    parser.add_argument("--rounds", type=int, default=4,
+                        help="alternating rounds of floor hops and commands")
     parser.add_argument("--idle-seconds", type=float, default=10.0,
                         help="CPU window of the idle hand (and of the bare node)")
     parser.add_argument("--layouts", type=layouts_arg, default="composed,separate",
                         help=f"comma-separated, one after the other: {', '.join(LAYOUTS)}; "
                         "the last line is the first one's")
     args = parser.parse_args()
+    if not 1 <= args.rounds <= min(args.hops, args.commands):
+        parser.error(f"--rounds {args.rounds}: from 1 to the fewer of --hops and --commands")
     prepare_environment(ROOT)  # before any node starts: the DDS set-up, a domain
     results = [measure(layout, args) for layout in args.layouts]
     lines = [report(r) for r in results]
