@@ -64,6 +64,7 @@ from bricard_hand_msgs_py.commands import CommandCounter
 from bricard_hand_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, StatusBuilder
 from bricard_hand_msgs_py.params import Param, declare_all
 from bricard_hand_msgs_py.runtime import run_node
+from bricard_hand_msgs_py.serialized import SerializedTemplate, set_force_z, set_joint_arrays
 
 from .controller_interface import (
     BusCycle,
@@ -199,10 +200,14 @@ class DriverNode(LifecycleNode):
         # The messages each thread fills and publishes again and again (rclpy serialises in
         # publish(), so a message can be reused the moment publish returns): the bus thread
         # owns the joint and palm messages, the sensor thread the three fingertip ones.
+        # joint_states and the forces go out as serialized templates rewritten in place
+        # (bricard_hand_msgs_py.serialized: a third of the CPU of publish(msg)).
         self._joint_msg = JointState()
         self._joint_names: tuple[str, ...] = ()
+        self._joint_raw: SerializedTemplate | None = None  # for the current joint names
         self._palm_msg = converters.palm_state(0.0, 0.0, 0.0)
-        self._force_msgs = [converters.fingertip_force(0.0, frame) for frame in self._frames]
+        self._force_raw = [SerializedTemplate(converters.fingertip_force(0.0, frame), 1,
+                                              set_force_z) for frame in self._frames]
 
         self._description_pub = self.create_publisher(
             String, names.ROBOT_DESCRIPTION, qos.LATCHED)
@@ -408,11 +413,11 @@ class DriverNode(LifecycleNode):
                                             f"{exc!r}", throttle_duration_sec=1.0)
 
     def _fill_joint_state(self, joints: Sequence[Any], stamp_ns: int,
-                          l1: float | None) -> JointState:
+                          l1: float | None) -> bytes:
         """joint_states for ``joints`` (their name, position, velocity, effort), then every
         other joint of the description that has a value (the palm's from ``l1``, the
-        phalanges' estimates; velocity and effort NaN), in the one message this thread
-        reuses: the arrays are rebuilt only when the set of names changes."""
+        phalanges' estimates; velocity and effort NaN), serialized: the message and its
+        template are rebuilt only when the set of names changes."""
         msg = self._joint_msg
         extra_names, extra_values = self.joint_model.passive_values(
             l1, {j.name: j.position for j in joints})
@@ -425,12 +430,13 @@ class DriverNode(LifecycleNode):
             msg.position = array("d", bytes(8 * size))
             msg.velocity = array("d", [0.0] * n + [math.nan] * (size - n))
             msg.effort = array("d", [0.0] * n + [math.nan] * (size - n))
+            self._joint_raw = SerializedTemplate(msg, 3 * size, set_joint_arrays)
         position, velocity, effort = msg.position, msg.velocity, msg.effort
         for k, j in enumerate(joints):
             position[k], velocity[k], effort[k] = j.position, j.velocity, j.effort
         position[n:] = array("d", extra_values)
-        _set_stamp(msg.header, stamp_ns)
-        return msg
+        assert self._joint_raw is not None
+        return self._joint_raw.fill(stamp_ns, (*position, *velocity, *effort))
 
     def _sensor_loop(self) -> None:
         """Publish each new fingertip sample as its frame arrives (at most ``force_rate``).
@@ -484,23 +490,16 @@ class DriverNode(LifecycleNode):
                 if pending is None or now - last_publish < min_interval:
                     continue
                 last_publish = now
-                msgs = self._fill_force_msgs(*pending)
-                for pub, msg, audience in zip(self._force_pubs, msgs, heard, strict=True):
+                forces_n, sampled_ns = pending
+                for pub, raw, force, audience in zip(self._force_pubs, self._force_raw,
+                                                     forces_n, heard, strict=True):
                     if audience:
-                        pub.publish(msg)
+                        pub.publish(raw.fill(sampled_ns, (float(force),)))
                 pending = None
             except Exception as exc:  # noqa: BLE001 - the stream must survive anything
                 self.get_logger().error(f"sensor stream failed: {exc!r}",
                                         throttle_duration_sec=1.0)
                 stop.wait(0.01)
-
-    def _fill_force_msgs(self, forces: Sequence[float], stamp_ns: int) -> list[WrenchStamped]:
-        """The three fingertip messages (reused) set to ``forces`` and the stamp."""
-        msgs = self._force_msgs
-        for msg, force in zip(msgs, forces, strict=True):
-            msg.wrench.force.z = float(force)
-            _set_stamp(msg.header, stamp_ns)
-        return msgs
 
     def _notify_sample(self, sample: FingertipSample) -> None:
         """Hand a sample to the active controllers; a failing one never stops the stream."""
