@@ -62,6 +62,10 @@ class Hand:
         return {s["id"]: s["position_ticks"] for s in self.control("servo_state")}
 
 
+#: The bound on a palm command's effect on the bus [s]: generous, never a speed bar.
+SETTLE_S = 10.0
+
+
 def _expected_ticks(height: float) -> list[int]:
     palm, transmission = palm_from_params({p.name: p.default for p in palm_params()})
     return [rad_to_ticks(a) for a in transmission.servo_angles_from_l1(palm.l1_from_height(height))]
@@ -112,13 +116,14 @@ def _settle_on_height(hand: Hand, height: float) -> None:
         pos = hand.positions()
         return all(abs(pos[i] - t) <= 2 for i, t in zip(PALM_IDS, expected, strict=True))
 
-    # The bar: within 1 s of the command (the move itself takes ~0.3 s).
-    wait_for(reached, 1.0, f"palm servos at transmission(IK({height})) = {expected} ticks")
+    # The move itself takes ~0.3 s; the bound is generous (a loaded host delays the command,
+    # seen: over 1 s at load 2): how fast commands reach the bus is bench/latency.py's.
+    wait_for(reached, SETTLE_S, f"palm servos at transmission(IK({height})) = {expected} ticks")
 
     def palm_reports() -> bool:
         return bool(hand.palm_state) and abs(hand.palm_state[-1].position[2] - height) <= 5e-4
 
-    wait_for(palm_reports, 1.0, f"palm/state L3 = {height} m within 0.5 mm")
+    wait_for(palm_reports, SETTLE_S, f"palm/state L3 = {height} m within 0.5 mm")
 
 
 def test_01_startup_writes_no_goal_but_the_present_positions(hand: Hand) -> None:
@@ -193,7 +198,8 @@ def test_05_torque_off_relaxes_and_on_holds_without_a_jump(hand: Hand) -> None:
 
 def test_06_stop_holds_every_servo_where_it_is(hand: Hand) -> None:
     hand.mode_pub.publish(String(data="open"))
-    wait_for(lambda: any(s["moving"] for s in hand.control("servo_state")), 1.0, "palm moving")
+    wait_for(lambda: any(s["moving"] for s in hand.control("servo_state")), SETTLE_S,
+             "palm moving")
     reply = _call(hand.stop, Trigger.Request())
     assert reply.success, reply.message
     time.sleep(0.3)

@@ -290,4 +290,4 @@ def test_hand_wide_stop_ends_the_grasp_and_no_finger_goal_follows(stack: Stack) 
     goals = stack.control("servo_goal_log", since=mark)
     assert [g for g in goals if int(g[1]) in FINGER_IDS] == []
     assert not any(s["moving"] for s in stack.control("servo_state") if s["id"] in FINGER_IDS)
-    wait_for(lambda: stack.state == "idle", 2, "grasp/state idle after the hand-wide stop")
+    wait_for(lambda: stack.state == "idle", 10, "grasp/state idle after the hand-wide stop")
