@@ -31,12 +31,8 @@ from bricard_hand_driver.stack.faults.fault_stack import PALM_IDS  # noqa: E402
 from bricard_hand_driver.stack.faults.streams import CommandStreams  # noqa: E402
 from bricard_hand_msgs_py.runtime import executor_choice  # noqa: E402
 
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # profile_idle, beside this file
+from profile_idle import cpu_seconds  # noqa: E402
 
 
 def percentile(ordered: list[float], q: float) -> float:
