@@ -11,6 +11,11 @@ the object, set ``palm_mode`` explicitly, grasp.
   succeeds when the grasp reached ``holding`` and the object was never dropped (it never
   moved more than 30 mm in the hand's frame).  Nothing decides it but the physics: the
   grasp controller feels the loads of lifting and moving through the servos and the pads.
+- **Lockstep** (``--physics lockstep``, the same cells and trials): the same MuJoCo world,
+  objects and protocol with the grasp controller's pure core stepped beside it on one
+  simulated clock (``bricard_hand_driver.sim.lockstep``: no serial links, no nodes, no host
+  timing).  It separates what the physics and the controller do from what a loaded host
+  does to the stack, and runs a whole table in about a minute.
 - **Planar** (one trial per cell, its model has no object dynamics): the hold verdict of the
   planar physics sampled over the hold (friction ``mu * sum(N)`` against ``m (g + a)``).
 
@@ -23,11 +28,11 @@ grasps (one picture per cell, taken during the hold) is saved with ``--out``.  T
 world's grasp targets ``--target`` N per fingertip (2 N, the default): heavy objects need a
 higher target there (see docs/hand-physics.md).
 
-    .venv/bin/python bench/table3.py [--physics planar | mujoco,planar] [--trials 3] [--hold 3]
-        [--target 2] [--objects ...] [--modes ...] [--out out/table3]
+    .venv/bin/python bench/table3.py [--physics planar | mujoco,lockstep,planar] [--trials 3]
+        [--hold 3] [--target 2] [--objects ...] [--modes ...] [--out out/table3]
 
 The last line: ``bench table3: physics=mujoco success= paper_success= agreement=
-planar_agreement= realtime_factor=``.
+planar_agreement= lockstep_agreement= realtime_factor=`` (a world not run prints ``-``).
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -49,7 +55,7 @@ from bricard_hand_driver.sim.objects import get_object, list_objects
 from bricard_hand_driver.stack import prepare_environment, wait_for
 
 MODES = ("closed", "half", "open")
-WORLDS = ("mujoco", "planar")
+WORLDS = ("mujoco", "lockstep", "planar")
 #: Paper Table III (successes out of 3), rows in the paper's order, columns Close /
 #: Partially close / Open.  Printed for comparison only.
 PAPER_TABLE_III: dict[str, tuple[int, int, int]] = {
@@ -154,6 +160,8 @@ def run_world(world: str, objects: list[str], modes: list[str],
               args: argparse.Namespace) -> tuple[dict[tuple[str, str], Cell], dict[str, Any]]:
     """Every cell in ``world``; returns the cells and the world's final stats."""
     cells: dict[tuple[str, str], Cell] = {}
+    if world == "lockstep":
+        return run_lockstep(objects, modes, args)
     trials = args.trials if world == "mujoco" else 1
     print(f"== {world}: {len(objects)} objects x {len(modes)} palm modes x {trials} trial(s)",
           flush=True)
@@ -178,6 +186,35 @@ def run_world(world: str, objects: list[str], modes: list[str],
                           flush=True)
         stats = s.world()["stats"]
     return cells, stats
+
+
+def run_lockstep(objects: list[str], modes: list[str], args: argparse.Namespace
+                 ) -> tuple[dict[tuple[str, str], Cell], dict[str, Any]]:
+    """Every cell on simulated time: the grasp controller and the MuJoCo world in lockstep
+    (``sim/lockstep.py``), no stack and no host timing.  Returns the cells and the
+    simulated and wall time they took."""
+    os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is first imported (pictures)
+    from bricard_hand_driver.sim.lockstep import run_trial
+
+    cells: dict[tuple[str, str], Cell] = {}
+    print(f"== lockstep: {len(objects)} objects x {len(modes)} palm modes x {args.trials} "
+          "trial(s), on simulated time", flush=True)
+    sim_s, t0 = 0.0, time.monotonic()
+    for name in objects:
+        for mode in modes:
+            cell = cells.setdefault((name, mode), Cell())
+            for k in range(args.trials):
+                r = run_trial(name, mode, seed=args.seed + k + 1,
+                              changes={"target_force_n": args.target},
+                              hold_s=args.hold, snapshot=k == 0 and bool(args.out))
+                sim_s += r.sim_time_s
+                if r.snapshot is not None:
+                    cell.snapshot = r.snapshot
+                cell.results.append((r.held, r.why))
+                print(f"  {name:<14} {mode:<6} #{k + 1} {'held' if r.held else 'FAIL':<4}  "
+                      f"{r.why}", flush=True)
+    wall = time.monotonic() - t0
+    return cells, {"sim_time_s": sim_s, "wall_s": wall, "speed": sim_s / wall if wall else 0.0}
 
 
 def print_table(world: str, cells: dict[tuple[str, str], Cell], objects: list[str],
@@ -205,7 +242,7 @@ def print_table(world: str, cells: dict[tuple[str, str], Cell], objects: list[st
 
 
 def save_contact_sheet(cells: dict[tuple[str, str], Cell], objects: list[str],
-                       modes: list[str], out: Path) -> Path | None:
+                       modes: list[str], out: Path, world: str = "mujoco") -> Path | None:
     from bricard_hand_driver.sim.render import contact_sheet, render_snapshot
 
     tiles = []
@@ -219,17 +256,20 @@ def save_contact_sheet(cells: dict[tuple[str, str], Cell], objects: list[str],
                           render_snapshot(cell.snapshot, camera="side", size=(320, 240))))
     if not tiles:
         return None
-    return contact_sheet(tiles, out / "table3_contact_sheet.png", columns=len(modes) * 2,
-                         title="MuJoCo world: each grasp during the 3 s hold (object, palm "
-                         "mode, trials held)")
+    name = "table3_contact_sheet.png" if world == "mujoco" else f"table3_{world}_sheet.png"
+    where = "the stack" if world == "mujoco" else "simulated time, no stack"
+    return contact_sheet(tiles, out / name, columns=len(modes) * 2,
+                         title=f"MuJoCo world ({where}): each grasp during the 3 s hold "
+                         "(object, palm mode, trials held)")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--physics", default="planar",
-                        help="comma-separated worlds, run in turn: planar (default), mujoco; "
-                        "the first is the headline, and with both the planar agreement is "
-                        "printed too (mujoco,planar: the MuJoCo table and the planar one)")
+                        help="comma-separated worlds, run in turn: planar (default), mujoco "
+                        "(through the stack), lockstep (the MuJoCo world and the grasp "
+                        "controller on simulated time, no stack); the first is the headline, "
+                        "and the others' agreements are printed beside it")
     parser.add_argument("--objects", default="", help="comma-separated subset (default: all)")
     parser.add_argument("--modes", default=",".join(MODES), help="comma-separated palm modes")
     parser.add_argument("--trials", type=int, default=3, help="MuJoCo trials per cell")
@@ -265,16 +305,17 @@ def main() -> int:
         cells, stats = run_world(world, objects, modes, args)
         ours, paper, agree = print_table(world, cells, objects, modes)
         results[world] = (ours, paper, agree, stats, time.monotonic() - t0)
-        if world == "mujoco" and str(args.out) not in ("", "."):
-            sheet = save_contact_sheet(cells, objects, modes, args.out)
+        if world in ("mujoco", "lockstep") and str(args.out) not in ("", "."):
+            sheet = save_contact_sheet(cells, objects, modes, args.out, world)
             if sheet is not None:
                 sheets.append(sheet)
     cells_n = len(objects) * len(modes)
     print()
     print("ours: MuJoCo, the paper's lift-hold-move-lower through the whole stack, a cell held "
-          "at 2 of 3 trials or more; planar: one trial, the physics' friction verdict over the "
-          f"hold; {args.target:g} N per fingertip; paper: 3 trials, a success at 2/3 or more; "
-          "* marks a disagreement")
+          "at 2 of 3 trials or more; lockstep: the same world and protocol with the grasp "
+          "controller on simulated time (no stack); planar: one trial, the physics' friction "
+          f"verdict over the hold; {args.target:g} N per fingertip; paper: 3 trials, a success "
+          "at 2/3 or more; * marks a disagreement")
     for world, (ours, _paper, agree, stats, elapsed) in results.items():
         rtf = stats.get("realtime_factor", math.nan)
         print(f"[{world}] success={ours}/{cells_n} agreement={agree / cells_n:.2f} "
@@ -285,16 +326,21 @@ def main() -> int:
                   f"{stats.get('physics_steps', 0)} physics steps at "
                   f"{stats.get('physics_step_us_mean', 0):.0f} us, "
                   f"{stats.get('dropped_time_s', 0):.1f} s dropped")
+        if world == "lockstep":
+            print(f"[lockstep] {stats['sim_time_s']:.0f} s of simulated time in "
+                  f"{stats['wall_s']:.0f} s ({stats['speed']:.1f}x real time, one process)")
     for sheet in sheets:
         print(f"contact sheet: {sheet}")
     head = worlds[0]
     ours, paper, agree, stats, _ = results[head]
-    planar = results.get("planar")
-    planar_txt = f"{planar[2] / cells_n:.2f}" if planar is not None else "-"
+    def agreement_of(world: str) -> str:
+        got = results.get(world)
+        return f"{got[2] / cells_n:.2f}" if got is not None else "-"
+
     rtf = stats.get("realtime_factor", math.nan) if head == "mujoco" else math.nan
     print(f"bench table3: physics={head} success={ours}/{cells_n} paper_success={paper}/{cells_n} "
-          f"agreement={agree / cells_n:.2f} planar_agreement={planar_txt} "
-          f"realtime_factor={rtf:.2f}")
+          f"agreement={agree / cells_n:.2f} planar_agreement={agreement_of('planar')} "
+          f"lockstep_agreement={agreement_of('lockstep')} realtime_factor={rtf:.2f}")
     return 0
 
 

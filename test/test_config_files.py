@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from bricard_hand_driver.grasp import GraspParams
-from bricard_hand_driver.grasp_node import FIELD_OF, NODE_PARAMS
+from bricard_hand_driver.grasp.params import FIELD_OF
+from bricard_hand_driver.grasp_node import NODE_PARAMS
 from bricard_hand_driver.hand_config import HandConfig
 from bricard_hand_driver.sensor.calibration import CalibrationConfig, flatten
 from bricard_hand_kinematics.config import PALM_PRESETS_M, geometry_from_params, palm_from_params

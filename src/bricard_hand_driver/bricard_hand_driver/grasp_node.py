@@ -65,7 +65,7 @@ from .grasp import GraspController, GraspParams, Refusal, Reply
 from .grasp import gripper_command as gc
 from .grasp.input_tracker import InputTracker
 from .grasp.machine import ACTIVE_STATES, DORMANT_STATES
-from .grasp.params import PARAM_SPECS
+from .grasp.params import ALIASES, PARAM_SPECS
 
 if TYPE_CHECKING:
     from rclpy.action.server import ServerGoalHandle
@@ -82,22 +82,6 @@ except ImportError as _exc:
 else:
     NO_GRIPPER_ACTION = ""
 
-#: ROS parameter names of the grasp fields the README names; others keep their field
-#: name (units in the descriptors).
-ALIASES = {
-    "target_force_n": "target_force",
-    "contact_threshold_n": "contact_threshold",
-    "closing_speed_rad_s": "close_speed",
-    "object_size_m": "object_size",
-    "preshape_timeout_s": "preshape_timeout",
-    "closing_timeout_s": "closing_timeout",
-    "squeeze_timeout_s": "squeeze_timeout",
-    "hold_timeout_s": "hold_timeout",
-    "release_timeout_s": "release_timeout",
-    "sensor_timeout_s": "sensor_timeout",
-    "servo_timeout_s": "servo_timeout",
-}
-FIELD_OF = {ros: field for field, ros in ALIASES.items()}
 NODE_PARAMS = [
     Param("step_rate", 100.0, "grasp machine step rate without new samples [Hz]", 10.0, 1000.0),
     Param("sample_step_rate", 200.0, "highest step rate on new fingertip samples [Hz]; a force "
@@ -333,8 +317,7 @@ class GraspNode(Node):
     # -- parameters ----------------------------------------------------------------------------
     @staticmethod
     def _to_grasp_params(values: dict[str, Any]) -> GraspParams:
-        fields = {FIELD_OF.get(k, k): v for k, v in values.items()}
-        return GraspParams.from_mapping(fields)
+        return GraspParams.from_ros_parameters(values)
 
     def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:
         """Validate the whole set with the change applied; refuse with the reason."""

@@ -21,7 +21,8 @@ from typing import Any
 from bricard_hand_msgs_py import commands as reasons
 from bricard_hand_msgs_py.commands import CommandRefusedError
 
-__all__ = ["PALM_MODES", "PARAM_SPECS", "GraspParams", "GraspParamsError", "ParamSpec"]
+__all__ = ["ALIASES", "FIELD_OF", "PALM_MODES", "PARAM_SPECS", "GraspParams", "GraspParamsError",
+           "ParamSpec"]
 
 #: Palm modes a grasp may ask for; ``auto`` picks one from ``object_size_m``.
 PALM_MODES = ("closed", "half", "open", "auto")
@@ -144,6 +145,25 @@ PARAM_SPECS: dict[str, ParamSpec] = {
 }
 
 _VECTOR_FIELDS = ("open_angles_rad", "closed_angles_rad")
+
+
+#: ROS parameter names of the grasp fields the README names; others keep their field
+#: name (units in the descriptors).
+ALIASES = {
+    "target_force_n": "target_force",
+    "contact_threshold_n": "contact_threshold",
+    "closing_speed_rad_s": "close_speed",
+    "object_size_m": "object_size",
+    "preshape_timeout_s": "preshape_timeout",
+    "closing_timeout_s": "closing_timeout",
+    "squeeze_timeout_s": "squeeze_timeout",
+    "hold_timeout_s": "hold_timeout",
+    "release_timeout_s": "release_timeout",
+    "sensor_timeout_s": "sensor_timeout",
+    "servo_timeout_s": "servo_timeout",
+}
+#: GraspParams field of each aliased ROS parameter name.
+FIELD_OF = {ros: field for field, ros in ALIASES.items()}
 
 
 def _check_number(spec: ParamSpec, value: object, label: str) -> None:
@@ -332,6 +352,11 @@ class GraspParams:
             raise GraspParamsError(f"unknown grasp parameter(s) {', '.join(unknown)}",
                                    reasons.UNKNOWN_NAME)
         return cls(**_coerce(dict(values)))
+
+    @classmethod
+    def from_ros_parameters(cls, values: Mapping[str, Any]) -> GraspParams:
+        """Build from the grasp node's ROS parameter names (``target_force``, ...)."""
+        return cls.from_mapping({FIELD_OF.get(k, k): v for k, v in values.items()})
 
 
 def _coerce(values: dict[str, Any]) -> dict[str, Any]:

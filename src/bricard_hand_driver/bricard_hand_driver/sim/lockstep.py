@@ -1,0 +1,227 @@
+"""The grasp controller against the MuJoCo world on simulated time: no ROS, no ports.
+
+A trial here is the paper's test (place, grasp, lift 0.30 m, hold 3 s, move along x, lower)
+with the same pieces the stack runs, stepped together on one simulated clock: the six
+simulated servos (``SimulatedServoBus``), the MuJoCo world (``MujocoWorld``), and the pure
+grasp controller (``bricard_hand_driver.grasp``) with the simulator's grasp parameters
+(``config/sim.yaml``).  Whatever the host's load, the result is the physics' and the
+controller's, not the scheduler's: the stack's own runs (``bench/table3.py``) add the
+serial links, the nodes and the host's timing on top of it.
+
+What stands in for the stack's wiring, and how it differs:
+- the driver's bus cycle: every cycle (``cycle_rate``, 200 Hz) the controller gets
+  each finger servo's present angle and load, and the pad forces of the cycle before (one
+  cycle late, as a sample that crossed the sensor link) with ``noise_n`` of Gaussian noise;
+  the board's FSR curve and the driver's calibration, which map newtons back to newtons, are
+  left out;
+- the kinematics node: a palm mode becomes the three palm servo goals through the palm's
+  transmission (the same presets and inverse solution);
+- finger goals are clamped to the driver's servo limits, as the driver clamps them.
+
+The configuration is the workspace's ``config/sim.yaml`` (``BRICARD_WS`` or the current
+directory, as for the stacks).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bricard_hand_kinematics import PalmTransmission
+from bricard_hand_kinematics.config import DEFAULT_PALM, PALM_PRESETS_M
+
+from ..feetech.control_table import STS
+from ..feetech.units import rad_to_ticks, ticks_to_rad
+from ..grasp import FingerInput, GraspController, GraspInputs, GraspParams
+from ..stack.processes import workspace_root
+from .mujoco_world import MujocoWorld, ProtocolSpec
+from .objects import get_object
+from .pty_link import PtyLink
+from .servo_bus_sim import SimulatedServoBus
+
+BUS_TICK_S = 0.001  #: the servo bus and the world advance in steps of this
+FINGER_IDS = (4, 5, 6)
+PALM_IDS = (1, 2, 3)
+END_STATES = ("holding", "empty", "lost", "fault", "idle")
+PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the object is placed
+
+
+@dataclass(frozen=True)
+class SimStackConfig:
+    """What the lockstep takes from ``config/sim.yaml``: the grasp node's parameters, the
+    driver's cycle rate and its finger servo limits."""
+
+    grasp: dict[str, Any]
+    cycle_s: float
+    finger_limits_rad: tuple[tuple[float, float], ...]
+
+    @classmethod
+    def load(cls, path: Path | None = None) -> SimStackConfig:
+        path = path or workspace_root() / "config" / "sim.yaml"
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        grasp = dict(doc["/**/grasp_controller"]["ros__parameters"])
+        grasp["open_angles_rad"] = doc["/**"]["ros__parameters"]["open_angles_rad"]
+        driver = doc["/**/driver"]["ros__parameters"]
+        servos = driver["servos"]
+        limits = tuple((float(servos["min_angle"][servos["ids"].index(sid)]),
+                        float(servos["max_angle"][servos["ids"].index(sid)]))
+                       for sid in FINGER_IDS)
+        return cls(grasp, 1.0 / float(driver["cycle_rate"]), limits)
+
+
+@dataclass
+class TrialResult:
+    """One trial: how the grasp ended and what the protocol saw."""
+
+    obj: str
+    palm_mode: str
+    grasp_state: str
+    reason: str
+    held: bool
+    protocol: dict[str, Any] = field(default_factory=dict)
+    states: list[tuple[float, str]] = field(default_factory=list)
+    forces_at_hold_n: tuple[float, ...] = (0.0, 0.0, 0.0)
+    sim_time_s: float = 0.0
+    snapshot: dict[str, Any] | None = None  #: the world during the hold (for a picture)
+
+    @property
+    def why(self) -> str:
+        if self.grasp_state != "holding":
+            return f"grasp ended {self.grasp_state}: {self.reason}"
+        p = self.protocol
+        if not p.get("done"):
+            return "protocol did not finish"
+        if p["dropped"]:
+            return f"dropped during {p['dropped_phase']} (after {p['dropped_at_s']:.1f} s)"
+        return f"held through the protocol (largest shift {1000 * p['max_shift_m']:.1f} mm)"
+
+
+class _PadForces:
+    """Stands in for the sensor board: keeps the pad forces the world hands it."""
+
+    def __init__(self) -> None:
+        self.forces: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+    def set_forces(self, forces: Any) -> None:
+        self.forces = tuple(float(f) for f in forces)
+
+
+class LockstepHand:
+    """Servos, world and grasp controller on one simulated clock."""
+
+    def __init__(self, params: GraspParams, config: SimStackConfig, *, seed: int = 1,
+                 noise_n: float = 0.02) -> None:
+        self.bus = SimulatedServoBus(PtyLink(Path("/nonexistent/servo"), 1_000_000))
+        for servo in self.bus.servo_list:
+            servo.set_register(STS.TORQUE_ENABLE.address, 1)
+        self.pads = _PadForces()
+        self.world = MujocoWorld(self.bus, self.pads)
+        self.transmission = PalmTransmission.from_dict(DEFAULT_PALM)
+        self.params = params
+        self.config = config
+        self.controller = GraspController(params)
+        self.rng = random.Random(seed)
+        self.noise_n = noise_n
+        self.t = 0.0
+        self._last_forces = (0.0, 0.0, 0.0)
+        self.states: list[tuple[float, str]] = []
+        self.last_reason = ""
+        self.set_palm(params.resolved_palm_mode())
+
+    def set_palm(self, mode: str) -> None:
+        l1 = float(self.transmission.palm.l1_from_height(PALM_PRESETS_M[mode]))
+        for sid, angle in zip(PALM_IDS, self.transmission.servo_angles_from_l1(l1), strict=True):
+            self.bus.servo(sid).set_goal_register(rad_to_ticks(float(angle)))
+
+    def advance(self, seconds: float) -> None:
+        """Step the servos and the world by ``seconds``, the controller every cycle."""
+        cycle_s = self.config.cycle_s
+        steps_per_cycle = max(1, round(cycle_s / BUS_TICK_S))
+        for _ in range(max(1, round(seconds / cycle_s))):
+            for _ in range(steps_per_cycle):
+                self.t += BUS_TICK_S
+                self.bus.tick(self.t)
+                self.world.step(self.t)
+            self._cycle()
+
+    def _cycle(self) -> None:
+        fingers = []
+        for i, sid in enumerate(FINGER_IDS):
+            servo = self.bus.servo(sid)
+            stall = servo.model.stall_torque_nm
+            load = servo.motor_torque_nm / stall if stall else 0.0
+            force = max(0.0, self._last_forces[i] + self.rng.gauss(0.0, self.noise_n))
+            fingers.append(FingerInput(force, True, ticks_to_rad(servo.present_position), load))
+        self._last_forces = self.pads.forces
+        inputs = GraspInputs(tuple(fingers), self.config.cycle_s,  # type: ignore[arg-type]
+                             palm_height_m=self.world.palm_shape()[2])
+        cmd = self.controller.step(inputs, self.t)
+        for sid, goal, (low, high) in zip(FINGER_IDS, cmd.finger_goals,
+                                          self.config.finger_limits_rad, strict=True):
+            if goal is not None and math.isfinite(goal):
+                self.bus.servo(sid).set_goal_register(rad_to_ticks(min(max(goal, low), high)))
+        if cmd.palm_mode is not None:
+            self.set_palm(cmd.palm_mode)
+        if not self.states or self.states[-1][1] != cmd.state:
+            self.states.append((self.t, cmd.state))
+        if cmd.reason:
+            self.last_reason = cmd.reason
+
+    @property
+    def state(self) -> str:
+        return self.states[-1][1] if self.states else "idle"
+
+    def run_until(self, done: Any, timeout_s: float) -> bool:
+        end = self.t + timeout_s
+        while self.t < end:
+            self.advance(0.05)
+            if done():
+                return True
+        return False
+
+
+def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = True,
+              seed: int = 1, changes: dict[str, Any] | None = None, hold_s: float = 3.0,
+              grasp_timeout_s: float = 20.0, snapshot: bool = False,
+              config: SimStackConfig | None = None) -> TrialResult:
+    """Place ``obj``, set the palm, grasp, and run the paper's protocol once it holds.
+
+    ``palm_mode`` and the object's size are the grasp parameters a caller sets; with
+    ``object_size_known`` False the size is left unknown (0), as a new user leaves it.
+    """
+    body = get_object(obj)
+    config = config or SimStackConfig.load()
+    values = config.grasp | {"palm_mode": palm_mode,
+                             "object_size": body.size_m if object_size_known else 0.0}
+    params = GraspParams.from_ros_parameters(values).with_changes(**(changes or {}))
+    hand = LockstepHand(params, config, seed=seed)
+    hand.advance(PALM_SETTLE_S)  # the palm reaches its mode
+    hand.world.place_object(body)
+    hand.advance(0.5)
+    reply = hand.controller.request_grasp(hand.t)
+    if not reply[0]:
+        raise RuntimeError(f"grasp refused: {reply[1]}")
+    start = len(hand.states)
+    hand.run_until(lambda: len(hand.states) > start + 1 and hand.state in END_STATES,
+                   grasp_timeout_s)
+    result = TrialResult(obj, params.resolved_palm_mode(), hand.state, hand.last_reason,
+                         held=False)
+    if hand.state == "holding":
+        result.forces_at_hold_n = hand.pads.forces
+        spec = ProtocolSpec(hold_s=hold_s)
+        hand.world.start_protocol(spec)
+        in_hold = lambda: hand.world.protocol_state()["phase"] == "hold"  # noqa: E731
+        if snapshot and hand.run_until(in_hold, spec.lift_s + 1.0):
+            hand.advance(min(1.0, 0.5 * hold_s))
+            result.snapshot = hand.world.snapshot()
+        hand.run_until(lambda: hand.world.protocol_state()["done"], 60.0)
+        result.protocol = hand.world.protocol_state()
+        result.held = bool(result.protocol["done"] and not result.protocol["dropped"])
+    result.states = list(hand.states)
+    result.sim_time_s = hand.t
+    return result
