@@ -19,10 +19,16 @@ figures come from the world's own counters (``world_state`` stats):
   ``target_force`` (bar: within 10 %), then the paper's protocol (lift 0.30 m, hold 3 s, move
   along x, lower) and whether the orange stayed in the hand.
 
-    .venv/bin/python bench/mujoco_world.py [--idle 5] [--hold 2] [--window 0.5]
+    .venv/bin/python bench/mujoco_world.py [--idle 5] [--hold 2] [--window 0.5] [--load N]
 
-The last line: ``bench mujoco_world: realtime_factor= realtime_factor_cpu= dropped_pct=
-floor_realtime_factor= step_ratio= orange_state= force_error_pct_max= protocol=``.
+``--load N`` (or ``BRICARD_LOAD``) runs N CPU-bound processes beside it, as the fault bench
+does.  ``realtime_factor`` is over the whole run (the idle stack included, when the world
+mostly rests); ``realtime_factor_busy`` over the grasp and the protocol alone, when every
+step runs.
+
+The last line: ``bench mujoco_world: load= realtime_factor= realtime_factor_busy=
+realtime_factor_cpu= dropped_pct= floor_realtime_factor= step_ratio= orange_state=
+force_error_pct_max= protocol=``.
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ from grasp import END_STATES, ROOT, session
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.grasp import GraspParams
-from bricard_hand_driver.stack import prepare_environment, wait_for
+from bricard_hand_driver.stack import CpuLoad, load_from_env, prepare_environment, wait_for
 
 
 def bare_step_us(obj: str = "orange", steps: int = 1000) -> tuple[float, float]:
@@ -138,14 +144,20 @@ def main() -> int:
                         "forces are read")
     parser.add_argument("--window", type=float, default=0.5, help="force averaging window [s]")
     parser.add_argument("--grasp-timeout", type=float, default=30.0)
+    parser.add_argument("--load", type=int, default=None, metavar="N",
+                        help="CPU-bound processes beside the run (default $BRICARD_LOAD or 0)")
     args = parser.parse_args()
+    busy_procs = load_from_env() if args.load is None else args.load
+    if busy_procs < 0:
+        parser.error(f"--load {busy_procs}: a number of busy processes, >= 0")
     prepare_environment()
     params = yaml.safe_load((ROOT / "config" / "hand.yaml").read_text())
     target = float(params["/**/grasp_controller"]["ros__parameters"]["target_force"])
     load = os.getloadavg()
     floor_us, timestep_us = bare_step_us()
     floor_rtf = timestep_us / floor_us
-    with session("bench-mujoco-world-", sim_args=("--physics", "mujoco")) as s:
+    with CpuLoad(busy_procs), session("bench-mujoco-world-",
+                                      sim_args=("--physics", "mujoco")) as s:
         s.control("world_state", reset_stats=True)
         a = s.world()["stats"]
         time.sleep(args.idle)
@@ -156,7 +168,8 @@ def main() -> int:
         busy = _stats_between(b, c)
         whole = _stats_between(a, c)
         wall_s = c["sim_time_s"] - a["sim_time_s"] + whole["dropped_s"]
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the start")
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the start, "
+          f"{busy_procs} busy process(es) beside the run (--load)")
     print(f"floor: bare mj_step {floor_us:.0f} us per {timestep_us:.0f} us step (real-time "
           f"factor {floor_rtf:.1f})")
     for name, st in (("idle stack", idle), ("grasp + protocol", busy), ("whole run", whole)):
@@ -181,7 +194,8 @@ def main() -> int:
               f" mm" + (f" (dropped during {protocol['dropped_phase']})"
                         if protocol.get("dropped") else ""))
     dropped_pct = 100.0 * whole["dropped_s"] / wall_s if wall_s else float("nan")
-    print(f"bench mujoco_world: realtime_factor={whole['rtf']:.2f} "
+    print(f"bench mujoco_world: load={busy_procs} realtime_factor={whole['rtf']:.2f} "
+          f"realtime_factor_busy={busy['rtf']:.2f} "
           f"realtime_factor_cpu={whole['rtf_cpu']:.2f} dropped_pct={dropped_pct:.1f} "
           f"floor_realtime_factor={floor_rtf:.2f} "
           f"step_ratio={whole['step_us'] / floor_us:.2f} orange_state={orange['state']} "
