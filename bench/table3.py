@@ -9,8 +9,9 @@ the object, set ``palm_mode`` explicitly, grasp.
   rests on a support under the hand; once the grasp holds, ``protocol_start`` runs the
   paper's test (section V): lift the hand 0.30 m, hold 3 s, move along x, lower.  A trial
   succeeds when the grasp reached ``holding`` and the object was never dropped (it never
-  moved more than 30 mm in the hand's frame).  Nothing decides it but the physics: the
-  grasp controller feels the loads of lifting and moving through the servos and the pads.
+  moved more than 30 mm out of the hand: away from the palm or sideways).  Nothing decides
+  it but the physics: the grasp controller feels the loads of lifting and moving through
+  the servos and the pads.
 - **Lockstep** (``--physics lockstep``, the same cells and trials): the same MuJoCo world,
   objects and protocol with the grasp controller's pure core stepped beside it on one
   simulated clock (``bricard_hand_driver.sim.lockstep``: no serial links, no nodes, no host

@@ -192,6 +192,29 @@ def test_an_unheld_object_counts_as_dropped_once_the_hand_lifts() -> None:
     assert protocol["done"] and protocol["dropped"] and protocol["dropped_phase"] == "lift"
 
 
+
+def test_an_object_drawn_towards_the_palm_is_held_one_that_leaves_the_hand_is_dropped() -> None:
+    rig = Rig()
+    rig.world.place_object("orange")
+    rig.run(0.1)
+    world = rig.world
+    world.start_protocol()
+    joint = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
+    z_adr = int(world.model.jnt_qposadr[joint]) + 2
+
+    def move_object(dz_world: float) -> dict:
+        world.data.qpos[z_adr] += dz_world
+        mujoco.mj_forward(world.model, world.data)
+        world._track_protocol()  # noqa: SLF001 - the judge alone, without stepping
+        return world.protocol_state()
+
+    # The hand hangs upside down: world +z is towards its palm.
+    deeper = move_object(+0.045)
+    assert not deeper["dropped"] and deeper["max_shift_m"] == pytest.approx(0.045, abs=1e-3)
+    assert deeper["max_out_m"] < 1e-3
+    out = move_object(-0.045 - 0.035)  # back, and 35 mm out of the hand
+    assert out["dropped"] and out["max_out_m"] == pytest.approx(0.035, abs=1e-3)
+
 def test_a_geometry_mujoco_cannot_compile_names_the_parameter() -> None:
     spec = default_spec().with_params({"finger.phalanx_masses": [1e-13, 1e-13, 1e-13]})
     with pytest.raises(GeometryError) as err:

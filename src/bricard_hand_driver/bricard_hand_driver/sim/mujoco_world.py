@@ -30,7 +30,9 @@ the palm changes shape (a palm closing lowers the finger bases by up to 40 mm) a
 closing fingers' tips rise (the hand follows them down, so they close low around the
 object).  ``protocol_start`` then runs the paper's
 protocol: lift 0.30 m, hold 3 s, move along x, lower; the object counts as dropped as soon
-as it has moved more than ``DROP_DISTANCE_M`` in the hand's frame since the lift began.
+as it has moved more than ``DROP_DISTANCE_M`` out of the hand since the lift began: away from
+the palm or sideways, in the hand's frame.  Drawn deeper into the hand, towards the palm,
+it is still held (the palm stops it).
 
 Thread-safety: the stepping thread holds :attr:`MujocoWorld.lock` while it steps, and the
 control commands take it on the simulator's loop thread; the servo bus reads the servos'
@@ -654,7 +656,7 @@ class MujocoWorld:
         self._protocol = {
             "spec": spec, "start": self.now, "rel0": self._object_in_hand(),
             "dropped": False, "dropped_phase": None, "dropped_at_s": None,
-            "max_shift_m": 0.0, "min_contacts": 3,
+            "max_shift_m": 0.0, "max_out_m": 0.0, "min_contacts": 3,
         }
         self._wake = True
         return self.protocol_state()
@@ -668,9 +670,12 @@ class MujocoWorld:
     def _track_protocol(self) -> None:
         p = self._protocol
         assert p is not None
-        shift = float(np.linalg.norm(self._object_in_hand() - p["rel0"]))
-        p["max_shift_m"] = max(p["max_shift_m"], shift)
-        if not p["dropped"] and shift > DROP_DISTANCE_M:
+        moved = self._object_in_hand() - p["rel0"]
+        p["max_shift_m"] = max(p["max_shift_m"], float(np.linalg.norm(moved)))
+        # The hand's z runs from the palm towards the fingertips: +z is out of the hand.
+        out = math.hypot(math.hypot(float(moved[0]), float(moved[1])), max(float(moved[2]), 0.0))
+        p["max_out_m"] = max(p["max_out_m"], out)
+        if not p["dropped"] and out > DROP_DISTANCE_M:
             p["dropped"], p["dropped_phase"] = True, self.motion.phase
             p["dropped_at_s"] = self.now - p["start"]
         if self.motion.busy and self._after_count % CHECK_EVERY_STEPS == 0:
@@ -688,6 +693,7 @@ class MujocoWorld:
             "dropped_phase": p["dropped_phase"],
             "dropped_at_s": p["dropped_at_s"],
             "max_shift_m": p["max_shift_m"],
+            "max_out_m": p["max_out_m"],
             "min_fingers_in_contact": p["min_contacts"],
             "hand_position_m": [float(v) for v in self.motion.position],
         }
