@@ -9,7 +9,6 @@ import pytest
 import yaml
 
 from bricard_hand_driver.grasp import GraspParams
-from bricard_hand_driver.grasp.params import FIELD_OF
 from bricard_hand_driver.grasp_node import NODE_PARAMS
 from bricard_hand_driver.hand_config import HandConfig
 from bricard_hand_driver.sensor.calibration import CalibrationConfig, flatten
@@ -42,9 +41,9 @@ def test_parameter_file_builds_every_node_configuration(name: str) -> None:
     grasp = _node_params(doc, "grasp_controller")
     own = {p.name for p in NODE_PARAMS}  # the node's own parameters, not the machine's
     driver_only = {"servo_port", "sensor_port"}  # shared under /** so that -p wins
-    fields = {FIELD_OF.get(k, k): v for k, v in grasp.items()
-              if not k.startswith("palm.") and k not in own and k not in driver_only}
-    params = GraspParams.from_mapping(fields)
+    params = GraspParams.from_ros_parameters(
+        {k: v for k, v in grasp.items()
+         if not k.startswith("palm.") and k not in own and k not in driver_only})
     for i, finger in enumerate(("finger_1", "finger_2", "finger_3")):
         spec = hand.by_name(finger)
         for angle in (params.open_angles_rad[i], params.closed_angles_rad[i]):

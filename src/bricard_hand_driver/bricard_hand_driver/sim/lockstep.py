@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -107,7 +108,7 @@ class _PadForces:
     def __init__(self) -> None:
         self.forces: tuple[float, ...] = (0.0, 0.0, 0.0)
 
-    def set_forces(self, forces: Any) -> None:
+    def set_forces(self, forces: Sequence[float]) -> None:
         self.forces = tuple(float(f) for f in forces)
 
 
@@ -176,7 +177,8 @@ class LockstepHand:
     def state(self) -> str:
         return self.states[-1][1] if self.states else "idle"
 
-    def run_until(self, done: Any, timeout_s: float) -> bool:
+    def run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Advance in 50 ms steps until ``done()`` or ``timeout_s`` of simulated time."""
         end = self.t + timeout_s
         while self.t < end:
             self.advance(0.05)
