@@ -29,7 +29,7 @@ grasps (one picture per cell, taken during the hold) is saved with ``--out``.  T
 world's grasp targets ``--target`` N per fingertip (2 N, the default): heavy objects need a
 higher target there (see docs/hand-physics.md).
 
-    .venv/bin/python bench/table3.py [--physics planar | mujoco,lockstep,planar] [--trials 3]
+    .venv/bin/python bench/table3.py [--physics mujoco,lockstep,planar] [--trials 3]
         [--hold 3] [--target 2] [--objects ...] [--modes ...] [--out out/table3]
 
 The last line: ``bench table3: physics=mujoco success= paper_success= agreement=
@@ -266,11 +266,11 @@ def save_contact_sheet(cells: dict[tuple[str, str], Cell], objects: list[str],
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--physics", default="planar",
-                        help="comma-separated worlds, run in turn: planar (default), mujoco "
-                        "(through the stack), lockstep (the MuJoCo world and the grasp "
-                        "controller on simulated time, no stack); the first is the headline, "
-                        "and the others' agreements are printed beside it")
+    parser.add_argument("--physics", default="mujoco,lockstep,planar",
+                        help="comma-separated worlds, run in turn (default mujoco,lockstep,"
+                        "planar): mujoco (through the stack), lockstep (the MuJoCo world and "
+                        "the grasp controller on simulated time, no stack), planar; the first "
+                        "is the headline, and the others' agreements are printed beside it")
     parser.add_argument("--objects", default="", help="comma-separated subset (default: all)")
     parser.add_argument("--modes", default=",".join(MODES), help="comma-separated palm modes")
     parser.add_argument("--trials", type=int, default=3, help="MuJoCo trials per cell")
