@@ -4,16 +4,18 @@ No hardware: ``auto_start`` is off and the HandIO is a stand-in, so what is chec
 wiring (:mod:`bricard_hand_driver.controller_interface`): only active controllers get
 samples, a failing one neither starves the others nor stops the stream, a failing one does
 not keep a stop's hold from being written, and goals handed in go through the same checks
-as a servo/targets message.
+as a servo/targets message; and the tare refuses while an attached or announced grasp runs.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 from collections.abc import Iterator
 
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.controller_interface import (
@@ -45,6 +47,7 @@ class _Controller:
         self.samples: list[FingertipSample] = []
         self.cycles: list[BusCycle] = []
         self.stops = 0
+        self.state = ""
 
     def on_sample(self, sample: FingertipSample) -> None:
         if self.broken:
@@ -58,6 +61,9 @@ class _Controller:
         self.stops += 1
         if self.broken:
             raise RuntimeError("boom")
+
+    def published_state(self) -> str:
+        return self.state
 
 
 SAMPLE = FingertipSample(12.5, (0.1, 0.2, 0.3))
@@ -139,3 +145,65 @@ def test_a_failing_stop_listener_does_not_keep_the_hold_from_being_written(
     assert (broken.stops, grasp.stops) == (1, 1)  # both ran, before the hold
     assert io.stopped == 1
     assert reply.success, reply.message
+
+
+class _TareIO:
+    """Stands in for HandIO's tare: fresh samples at rest, a tare that never ends by itself."""
+
+    def __init__(self) -> None:
+        self.sensor = self
+        self.started = self.cancelled = 0
+
+    def is_stale(self, _now: float) -> bool:
+        return False
+
+    def last_raw_forces(self, _now: float) -> tuple[float, ...]:
+        return (0.1, 0.1, 0.1)
+
+    @property
+    def tare_in_progress(self) -> bool:
+        return self.started > self.cancelled
+
+    def start_tare(self) -> None:
+        self.started += 1
+
+    def tare_done(self, _previous: object) -> None:
+        return None
+
+    def cancel_tare(self) -> None:
+        self.cancelled += 1
+
+
+def test_the_tare_knows_an_attached_grasp_runs_before_its_topic_says_so(
+    driver: DriverNode,
+) -> None:
+    grasp = _Controller()
+    driver.attach_controller(grasp)
+    io = _TareIO()
+    driver.io = io  # type: ignore[assignment]
+    try:
+        grasp.state = "preshaping"  # published, not yet delivered to the driver's executor
+        refused = driver._begin_tare("tare service", None)  # noqa: SLF001 - the service's check
+        assert refused is not None and "a grasp is running" in refused
+        assert io.started == 0
+    finally:
+        driver.io = None
+
+
+def test_a_grasp_that_starts_inside_the_tare_window_cancels_the_tare(
+    driver: DriverNode,
+) -> None:
+    io = _TareIO()
+    driver.io = io  # type: ignore[assignment]
+    try:
+        reply: concurrent.futures.Future[tuple[bool, str]] = concurrent.futures.Future()
+        assert driver._begin_tare("tare service", reply) is None  # noqa: SLF001
+        driver._settle_tares(service=True)  # noqa: SLF001 - the window is still open
+        assert not reply.done() and io.started == 1
+        driver._on_grasp_state(String(data="closing"))  # noqa: SLF001 - grasp/state arrives
+        driver._settle_tares(service=True)  # noqa: SLF001
+        ok, message = reply.result(timeout=0)
+        assert not ok and "a grasp is running (grasp/state closing)" in message
+        assert io.cancelled == 1  # the old zero stays
+    finally:
+        driver.io = None

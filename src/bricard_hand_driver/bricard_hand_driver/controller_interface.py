@@ -83,6 +83,11 @@ class HandController(Protocol):
     def on_stop(self) -> None:
         """A hand-wide stop, before the hold is written (whether active or not)."""
 
+    def published_state(self) -> str:
+        """The state it last published on grasp/state ('' if it publishes none).  Read by
+        the driver's tare, which refuses while a grasp runs: in the same process it need
+        not wait for the topic."""
+
 
 class ControllerHost(Protocol):
     """What the driver offers a controller in its process."""

@@ -79,7 +79,7 @@ from .hand_config import GoalRejectedError, HandConfig
 from .hand_io import HandIO, HandIOSettings
 from .palm_state import PalmEstimator
 from .sensor.calibration import CalibrationConfig, TareResult
-from .sensor.tare import fingers_open, tare_refusal
+from .sensor.tare import GRASP_RUNNING, fingers_open, tare_refusal
 from .sensor_params import sensor_params
 
 DRIVER_PARAMS = [
@@ -756,6 +756,18 @@ class DriverNode(LifecycleNode):
     def _on_grasp_state(self, msg: String) -> None:
         self._grasp_state = msg.data
 
+    def _known_grasp_state(self) -> str:
+        """A running grasp state if an attached controller or grasp/state says one, else
+        what grasp/state said last.  The tare service runs on its own thread: a request
+        sent by a client that saw grasp/state change can arrive before this node's
+        executor has handed it the same message, but not before an attached controller
+        (the same process) set it."""
+        for controller in self._attached_controllers:
+            state = controller.published_state()
+            if state in GRASP_RUNNING:
+                return state
+        return self._grasp_state
+
     def _on_tare(self, _req: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """The tare service (on its own thread): start a tare, reply once its window ended,
         it was refused, or the driver stopped (every wait ends by its deadline)."""
@@ -781,7 +793,7 @@ class DriverNode(LifecycleNode):
             return "the driver is not configured"
         now = time.monotonic()
         refused = tare_refusal(
-            io.last_raw_forces(now), self.calibration.max_tare_n, self._grasp_state,
+            io.last_raw_forces(now), self.calibration.max_tare_n, self._known_grasp_state(),
             stale=io.sensor.is_stale(now), in_progress=io.tare_in_progress,
             names=names.FINGER_SERVOS,
         )
@@ -808,10 +820,20 @@ class DriverNode(LifecycleNode):
         ended or the deadline passed (``_tare_lock`` held)."""
         io = self.io
         now = time.monotonic()
+        grasp = self._known_grasp_state()
         for wait in list(self._tare_waits):
             if (wait.future is not None) != service:
                 continue
             result = io.tare_done(wait.previous) if io is not None else None
+            if result is None and grasp in GRASP_RUNNING:
+                # A grasp started inside the window (or its grasp/state reached this node
+                # only after the request): the fingers move, the samples are no zero.
+                self._tare_waits.remove(wait)
+                if io is not None:
+                    io.cancel_tare()
+                self._finish_tare(wait, False, f"tare refused: a grasp is running (grasp/state "
+                                  f"{grasp}) inside the tare window; the old zero stays")
+                continue
             if result is None and now <= wait.deadline:
                 continue
             self._tare_waits.remove(wait)

@@ -407,6 +407,10 @@ class GraspNode(Node):
         """A hand-wide stop of an attached driver, before it writes its hold."""
         self._hand_wide_stop()
 
+    def published_state(self) -> str:
+        """grasp/state as published last (set before the message goes out)."""
+        return self._state
+
     def _on_palm_state(self, msg: JointState) -> None:
         if not self._listening:
             return
