@@ -6,12 +6,14 @@ install/, through :class:`grasp.GraspSession`), driven through the public interf
 the object, set ``palm_mode`` explicitly, grasp.
 
 - **MuJoCo** (``--physics mujoco``, 16 objects x 3 palm modes x ``--trials`` 3): the object
-  rests on a support under the hand; once the grasp holds, ``protocol_start`` runs the
-  paper's test (section V): lift the hand 0.30 m, hold 3 s, move along x, lower.  A trial
-  succeeds when the grasp reached ``holding`` and the object was never dropped (it never
-  moved more than 30 mm out of the hand: away from the palm or sideways).  Nothing decides
-  it but the physics: the grasp controller feels the loads of lifting and moving through
-  the servos and the pads.
+  rests on a support under the hand; once the fingers have closed (the grasp ended
+  ``holding``, ``empty`` or ``lost``, in which the fingers stay where they are),
+  ``protocol_start`` runs the paper's test (section V): lift the hand 0.30 m, hold 3 s,
+  move along x, lower.  As in the paper, a trial succeeds when the object was never
+  dropped (it never moved more than 30 mm out of the hand: away from the palm or
+  sideways); the grasp controller's own verdict is printed beside it.  Nothing decides it
+  but the physics: the grasp controller feels the loads of lifting and moving through the
+  servos and the pads.
 - **Lockstep** (``--physics lockstep``, the same cells and trials): the same MuJoCo world,
   objects and protocol with the grasp controller's pure core stepped beside it on one
   simulated clock (``bricard_hand_driver.sim.lockstep``: no serial links, no nodes, no host
@@ -52,10 +54,13 @@ from grasp import END_STATES, ROOT, GraspSession, Trial, session
 from std_srvs.srv import Trigger
 
 from bricard_hand_driver.grasp import GraspParams
+from bricard_hand_driver.grasp.machine import CLOSED_END_STATES
 from bricard_hand_driver.sim.objects import get_object, list_objects
 from bricard_hand_driver.stack import prepare_environment, wait_for
 
 MODES = ("closed", "half", "open")
+#: Grasp end states after which the protocol runs: the fingers stay closed where they are.
+CARRYING_STATES = {str(state) for state in CLOSED_END_STATES}
 WORLDS = ("mujoco", "lockstep", "planar")
 #: Paper Table III (successes out of 3), rows in the paper's order, columns Close /
 #: Partially close / Open.  Printed for comparison only.
@@ -130,8 +135,10 @@ def protocol_trial(s: GraspSession, obj: str, mode: str, args: argparse.Namespac
                  args.grasp_timeout, f"{obj}: holding (or an end state)")
     snapshot = None
     try:
-        if s.state != "holding":
-            return False, f"grasp ended {s.state or 'without a state'}", None
+        ended = s.state
+        if ended not in CARRYING_STATES:
+            return False, f"grasp ended {ended or 'without a state'}", None
+        verdict = "" if ended == "holding" else f"; grasp ended {ended}"
         s.control("protocol_start", hold_s=args.hold)
         states_seen: set[str] = set()
         deadline = time.monotonic() + args.hold + 30.0
@@ -145,13 +152,13 @@ def protocol_trial(s: GraspSession, obj: str, mode: str, args: argparse.Namespac
                 break
             time.sleep(0.1)
         if not protocol.get("done"):
-            return False, "protocol did not finish", snapshot
+            return False, "protocol did not finish" + verdict, snapshot
         if protocol["dropped"]:
             return (False, f"dropped during {protocol['dropped_phase']} "
-                    f"(after {protocol['dropped_at_s']:.1f} s)", snapshot)
-        note = "" if states_seen <= {"holding"} else f", grasp states {sorted(states_seen)}"
+                    f"(after {protocol['dropped_at_s']:.1f} s){verdict}", snapshot)
+        note = "" if states_seen <= {ended} else f", grasp states {sorted(states_seen)}"
         return (True, f"held through the protocol (largest shift "
-                f"{1000 * protocol['max_shift_m']:.1f} mm{note})", snapshot)
+                f"{1000 * protocol['max_shift_m']:.1f} mm{note}){verdict}", snapshot)
     finally:
         s.release()
         s.control("object_remove")

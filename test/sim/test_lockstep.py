@@ -8,7 +8,12 @@ import pytest
 pytest.importorskip("mujoco")
 
 from bricard_hand_driver.grasp import GraspParams  # noqa: E402
-from bricard_hand_driver.sim.lockstep import SimStackConfig, run_trial  # noqa: E402
+from bricard_hand_driver.sim.lockstep import (  # noqa: E402
+    CARRYING_STATES,
+    SimStackConfig,
+    TrialResult,
+    run_trial,
+)
 
 
 def test_the_configuration_is_the_simulated_stacks() -> None:
@@ -38,12 +43,22 @@ def test_a_held_object_goes_through_the_papers_protocol() -> None:
     assert result.held and result.why.startswith("held through the protocol")
 
 
-def test_an_unheld_object_is_reported_with_the_grasp_state() -> None:
-    result = run_trial("sphere_160", "closed", seed=1)  # wider than the closed fingers
+def test_the_protocol_runs_after_any_closing_and_the_physics_decides() -> None:
+    # Wider than the closed fingers: they close over its top and find nothing to hold.
+    result = run_trial("sphere_160", "closed", seed=1)
+    assert result.grasp_state == "empty"
+    assert result.protocol["done"] and result.protocol["dropped"]
+    assert result.protocol["dropped_phase"] == "lift"
     assert not result.held
-    assert result.grasp_state != "holding"
-    assert result.why.startswith(f"grasp ended {result.grasp_state}")
-    assert result.protocol == {}
+    assert result.why.startswith("dropped during lift")
+    assert "grasp ended empty" in result.why
+
+
+def test_a_grasp_that_did_not_close_is_reported_without_a_protocol() -> None:
+    for state in ("fault", "idle"):
+        result = TrialResult("orange", "open", state, "servo finger_1 silent", held=False)
+        assert result.why == f"grasp ended {state}: servo finger_1 silent"
+    assert set(CARRYING_STATES) == {"holding", "empty", "lost"}
 
 
 def test_an_unknown_object_lists_the_catalogue() -> None:

@@ -140,6 +140,9 @@ ACTIVE_STATES = frozenset(
         GraspState.RELEASING,
     }
 )
+#: The ends of a closing in which the fingers stay closed where they are (on the object, or
+#: at the closed limit): what a caller lifting the hand after a grasp may carry.
+CLOSED_END_STATES = frozenset({GraspState.HOLDING, GraspState.EMPTY, GraspState.LOST})
 _GRASP_ALLOWED_FROM = frozenset(
     {GraspState.IDLE, GraspState.EMPTY, GraspState.LOST, GraspState.FAULT, GraspState.RELEASING}
 )

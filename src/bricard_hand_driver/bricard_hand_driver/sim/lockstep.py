@@ -39,6 +39,7 @@ from bricard_hand_kinematics.config import DEFAULT_PALM, PALM_PRESETS_M
 from ..feetech.control_table import STS
 from ..feetech.units import rad_to_ticks, ticks_to_rad
 from ..grasp import FingerInput, GraspController, GraspInputs, GraspParams
+from ..grasp.machine import CLOSED_END_STATES
 from ..stack.processes import workspace_root
 from .mujoco_world import MujocoWorld, ProtocolSpec
 from .objects import get_object
@@ -49,6 +50,9 @@ BUS_TICK_S = 0.001  #: the servo bus and the world advance in steps of this
 FINGER_IDS = (4, 5, 6)
 PALM_IDS = (1, 2, 3)
 END_STATES = ("holding", "empty", "lost", "fault", "idle")
+#: The paper lifts the hand once the fingers have closed, and only the physics says whether
+#: the object comes along: the protocol runs after any end with the fingers closed.
+CARRYING_STATES = tuple(sorted(str(state) for state in CLOSED_END_STATES))
 PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the object is placed
 
 
@@ -92,14 +96,18 @@ class TrialResult:
 
     @property
     def why(self) -> str:
-        if self.grasp_state != "holding":
+        ended = "" if self.grasp_state == "holding" else (
+            f"; grasp ended {self.grasp_state}: {self.reason}")
+        if self.grasp_state not in CARRYING_STATES:
             return f"grasp ended {self.grasp_state}: {self.reason}"
         p = self.protocol
         if not p.get("done"):
-            return "protocol did not finish"
+            return "protocol did not finish" + ended
         if p["dropped"]:
-            return f"dropped during {p['dropped_phase']} (after {p['dropped_at_s']:.1f} s)"
-        return f"held through the protocol (largest shift {1000 * p['max_shift_m']:.1f} mm)"
+            return (f"dropped during {p['dropped_phase']} (after {p['dropped_at_s']:.1f} s)"
+                    + ended)
+        return (f"held through the protocol (largest shift {1000 * p['max_shift_m']:.1f} mm)"
+                + ended)
 
 
 class _PadForces:
@@ -191,7 +199,9 @@ def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = Tr
               seed: int = 1, changes: dict[str, Any] | None = None, hold_s: float = 3.0,
               grasp_timeout_s: float = 20.0, snapshot: bool = False,
               config: SimStackConfig | None = None) -> TrialResult:
-    """Place ``obj``, set the palm, grasp, and run the paper's protocol once it holds.
+    """Place ``obj``, set the palm, grasp, and run the paper's protocol once the fingers
+    have closed (the grasp ended ``holding``, ``empty`` or ``lost``: the fingers stay where
+    they are); the trial succeeds when the object is never dropped.
 
     ``palm_mode`` and the object's size are the grasp parameters a caller sets; with
     ``object_size_known`` False the size is left unknown (0), as a new user leaves it.
@@ -213,7 +223,7 @@ def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = Tr
                    grasp_timeout_s)
     result = TrialResult(obj, params.resolved_palm_mode(), hand.state, hand.last_reason,
                          held=False)
-    if hand.state == "holding":
+    if hand.state in CARRYING_STATES:
         result.forces_at_hold_n = hand.pads.forces
         spec = ProtocolSpec(hold_s=hold_s)
         hand.world.start_protocol(spec)
