@@ -20,6 +20,7 @@ def test_the_configuration_is_the_simulated_stacks() -> None:
     config = SimStackConfig.load()
     assert config.cycle_s == pytest.approx(1 / 200.0)
     assert config.finger_limits_rad == ((-0.2, 2.6),) * 3
+    assert config.palm_presets_m == {"closed": 0.110, "half": 0.070, "open": 0.030}
     params = GraspParams.from_ros_parameters(config.grasp)
     assert params.target_force_n == 2.0 and params.palm_mode == "auto"
 

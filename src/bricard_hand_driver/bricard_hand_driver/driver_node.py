@@ -820,7 +820,7 @@ class DriverNode(LifecycleNode):
         ended or the deadline passed (``_tare_lock`` held)."""
         io = self.io
         now = time.monotonic()
-        grasp = self._known_grasp_state()
+        grasp = self._known_grasp_state() if self._tare_waits else ""
         for wait in list(self._tare_waits):
             if (wait.future is not None) != service:
                 continue

@@ -14,8 +14,8 @@ What stands in for the stack's wiring, and how it differs:
   cycle late, as a sample that crossed the sensor link) with ``noise_n`` of Gaussian noise;
   the board's FSR curve and the driver's calibration, which map newtons back to newtons, are
   left out;
-- the kinematics node: a palm mode becomes the three palm servo goals through the palm's
-  transmission (the same presets and inverse solution);
+- the kinematics node: a palm mode becomes the three palm servo goals through its own
+  ``PalmWorkspace`` (its presets, margin and inverse solution);
 - finger goals are clamped to the driver's servo limits, as the driver clamps them.
 
 The configuration is the workspace's ``config/sim.yaml`` (``BRICARD_WS`` or the current
@@ -34,7 +34,8 @@ from typing import Any
 import yaml
 
 from bricard_hand_kinematics import PalmTransmission
-from bricard_hand_kinematics.config import DEFAULT_PALM, PALM_PRESETS_M
+from bricard_hand_kinematics.config import DEFAULT_PALM
+from bricard_hand_kinematics.workspace import PalmWorkspace
 
 from ..feetech.control_table import STS
 from ..feetech.units import rad_to_ticks, ticks_to_rad
@@ -59,11 +60,13 @@ PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the obje
 @dataclass(frozen=True)
 class SimStackConfig:
     """What the lockstep takes from ``config/sim.yaml``: the grasp node's parameters, the
-    driver's cycle rate and its finger servo limits."""
+    driver's cycle rate and finger servo limits, the kinematics node's presets and margin."""
 
     grasp: dict[str, Any]
     cycle_s: float
     finger_limits_rad: tuple[tuple[float, float], ...]
+    palm_presets_m: dict[str, float]
+    workspace_margin_m: float
 
     @classmethod
     def load(cls, path: Path | None = None) -> SimStackConfig:
@@ -76,7 +79,10 @@ class SimStackConfig:
         limits = tuple((float(servos["min_angle"][servos["ids"].index(sid)]),
                         float(servos["max_angle"][servos["ids"].index(sid)]))
                        for sid in FINGER_IDS)
-        return cls(grasp, 1.0 / float(driver["cycle_rate"]), limits)
+        kinematics = doc["/**/kinematics"]["ros__parameters"]
+        return cls(grasp, 1.0 / float(driver["cycle_rate"]), limits,
+                   {k: float(v) for k, v in kinematics["presets"].items()},
+                   float(kinematics["workspace_margin"]))
 
 
 @dataclass
@@ -130,7 +136,9 @@ class LockstepHand:
             servo.set_register(STS.TORQUE_ENABLE.address, 1)
         self.pads = _PadForces()
         self.world = MujocoWorld(self.bus, self.pads)
-        self.transmission = PalmTransmission.from_dict(DEFAULT_PALM)
+        transmission = PalmTransmission.from_dict(DEFAULT_PALM)
+        self.workspace = PalmWorkspace(transmission.palm, transmission, config.palm_presets_m,
+                                       config.workspace_margin_m)
         self.params = params
         self.config = config
         self.controller = GraspController(params)
@@ -143,8 +151,8 @@ class LockstepHand:
         self.set_palm(params.resolved_palm_mode())
 
     def set_palm(self, mode: str) -> None:
-        l1 = float(self.transmission.palm.l1_from_height(PALM_PRESETS_M[mode]))
-        for sid, angle in zip(PALM_IDS, self.transmission.servo_angles_from_l1(l1), strict=True):
+        """The palm servo goals of a preset, as the kinematics node computes them."""
+        for sid, angle in zip(PALM_IDS, self.workspace.servo_targets_for_mode(mode), strict=True):
             self.bus.servo(sid).set_goal_register(rad_to_ticks(float(angle)))
 
     def advance(self, seconds: float) -> None:
