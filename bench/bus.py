@@ -8,7 +8,9 @@ reply when the 1 Mbaud wire would have delivered it and does nothing else, so
 ``cycles_per_s / wire_limit_per_s`` (``wire_share``) measures the client, not the responder;
 it reports how late its own writes were.  ``--responder sim`` runs the same against
 ``hardware_sim --no-sensor`` instead (its Python loop is slower than the wire).
-Prints figures; never fails on them.  Usage: ``python bench/bus.py [--seconds 3]``.
+The clients take turns in short rounds (``--rounds``), so a drift of the shared machine's
+speed reaches each of them alike; every figure is the client's median round.
+Prints figures; never fails on them.  Usage: ``python bench/bus.py [--seconds 4]``.
 """
 
 from __future__ import annotations
@@ -48,9 +50,18 @@ def cycle_bytes(n: int = len(IDS)) -> int:
     return (8 + 3 * n) + (8 + n) + n * (6 + STATE_LEN)
 
 
+def _goal_table(n: int = 628) -> tuple[dict[int, int], ...]:
+    """Goals that keep every servo moving a little (a real cycle, not a settled bus), made
+    before timing starts: working them out is the caller's cost, not the client's."""
+    return tuple({sid: 2048 + round(200 * math.sin(k * 0.01 + sid)) for sid in IDS}
+                 for k in range(n))
+
+
+GOALS = _goal_table()
+
+
 def goals_at(k: int) -> dict[int, int]:
-    """Goals that keep every servo moving a little (a real cycle, not a settled bus)."""
-    return {sid: 2048 + round(200 * math.sin(k * 0.01 + sid)) for sid in IDS}
+    return GOALS[k % len(GOALS)]
 
 
 def realtime(priority: int) -> bool:
@@ -178,9 +189,42 @@ def stop(proc: subprocess.Popen[str]) -> dict[str, float]:
     return json.loads(lines[-1]) if lines else {}
 
 
+def median_result(results: list[Result]) -> Result:
+    """The round with the median cycle rate (its CPU per cycle with it): one whole round,
+    not a mix of figures from different rounds."""
+    ranked = sorted(results, key=lambda r: r.cycles_per_s)
+    return ranked[len(ranked) // 2]
+
+
+def interleaved(binary: Path | None, port: str, args: argparse.Namespace
+                ) -> tuple[Result, Result | None, float]:
+    """Rounds of floor, ours, SDK, one after the other, and each one's median round.
+
+    The machine is shared: its speed drifts over seconds.  Taking the clients in turns, a
+    short run each, puts every client under the same drift, so their ratios compare.
+    """
+    seconds = args.seconds / args.rounds
+    ours: list[Result] = []
+    sdk: list[Result] = []
+    bare: list[float] = []
+    for k in range(args.rounds):
+        print(f"round {k + 1}/{args.rounds}", file=sys.stderr, flush=True)
+        if binary is not None:
+            bare.append(run_bare(binary, port, seconds, args.priority))
+        ours.append(run_ours(port, seconds))
+        theirs = run_sdk(port, seconds)
+        if theirs is not None:
+            sdk.append(theirs)
+    floor = sorted(bare)[len(bare) // 2] if bare else math.nan
+    return median_result(ours), median_result(sdk) if sdk else None, floor
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=3.0, help="per client")
+    parser.add_argument("--seconds", type=float, default=4.0,
+                        help="per client, over all rounds")
+    parser.add_argument("--rounds", type=int, default=8,
+                        help="turns of floor, ours and SDK; each figure is its median round")
     parser.add_argument("--responder", choices=("c", "sim"), default="c",
                         help="bench/bus_responder.c (default) or hardware_sim")
     parser.add_argument("--priority", type=int, default=0,
@@ -199,13 +243,11 @@ def main() -> int:
             proc, ports = start_sim(Path(tmp), args.return_delay_us)
             delay_us = args.return_delay_us
         try:
-            if args.responder == "c":
-                bare = run_bare(binary, ports["servo_port"], args.seconds, args.priority)
             if args.priority and not realtime(args.priority):
                 print(f"SCHED_FIFO {args.priority} not permitted: clients at normal priority")
             try:
-                ours = run_ours(ports["servo_port"], args.seconds)
-                sdk = run_sdk(ports["servo_port"], args.seconds)
+                ours, sdk, bare = interleaved(binary if args.responder == "c" else None,
+                                              ports["servo_port"], args)
             finally:
                 realtime(0)
         finally:

@@ -20,11 +20,13 @@ import contextlib
 import enum
 import os
 import select
+import struct
 import termios
 import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple, TypeVar
 
 import serial
 
@@ -49,16 +51,21 @@ from .control_table import (
 )
 from .units import load_to_fraction, speed_to_rad_s, ticks_to_rad, voltage_to_volts
 
+T = TypeVar("T")
 BITS_PER_BYTE = 10  # 8N1
 STATE_ADDRESS = 56  # present position .. present temperature, one SYNC READ
 STATE_LENGTH = 8
 TWIN_QUIET_S = 0.05  # [s] of a quiet line before a retried PING's twin replies are believed
+SLEEP_OVERSHOOT_S = 100e-6  # [s] how late a sleeping thread may wake (timer slack + wake-up)
 DEAD_AFTER_MISSES = 3  # a servo missing this many cycles in a row is not retried in sync reads
 
 
-@dataclass(frozen=True, slots=True)
-class ServoState:
-    """Addresses 56-63 of one servo plus the status error byte of its reply (raw units)."""
+class ServoState(NamedTuple):
+    """Addresses 56-63 of one servo plus the status error byte of its reply (raw units).
+
+    A NamedTuple, not a frozen dataclass: six are built every bus cycle, on the path
+    between the last reply and the next request, and a tuple builds about 3x faster.
+    """
 
     servo_id: int
     position: int  # steps, sign-magnitude decoded
@@ -152,7 +159,7 @@ class BusStats:
 
 @dataclass(slots=True)
 class _Outcome:
-    got: dict[int, tuple[int, bytes]]  # id -> (error byte, data)
+    got: dict[int, Any]  # id -> the reply as the exchange's ``make`` built it
     checksum_errors: int
     extra: int  # valid packets beyond those asked for (duplicates / strangers)
     strangers: int = 0  # of those, packets from IDs not asked (late replies to earlier requests)
@@ -210,6 +217,8 @@ class FeetechBus(BusSetupOperations):
         self._info: dict[int, ServoInfo] = {}
         self._sync_read_cache: dict[tuple[int, int, tuple[int, ...]], bytes] = {}
         self._big = series.byte_order is ByteOrder.BIG
+        # position, speed, load (raw 16-bit words), voltage, temperature: addresses 56-63
+        self._state_struct = struct.Struct(">HHHBB" if self._big else "<HHHBB")
         # False whenever stale bytes may be waiting (deadline passed, stray packets, an echo
         # of a packet without reply): the next send flushes the input first.
         self._input_clean = False
@@ -337,8 +346,12 @@ class FeetechBus(BusSetupOperations):
             raise self._fail("read", exc) from exc
 
     def _exchange(self, request: bytes, ids: Sequence[int], data_len: int, *,
-                  wait_full: bool = False, any_of: bool = False, prefix: bytes = b"") -> _Outcome:
+                  wait_full: bool = False, any_of: bool = False, prefix: bytes = b"",
+                  make: Callable[[int, int, bytes], Any] = StatusPacket) -> _Outcome:
         """Send ``request``; collect one status packet of ``data_len`` bytes per ID in ``ids``.
+
+        Each reply becomes ``make(id, error, data)`` as it arrives (the cycle decodes a
+        servo's state there, while the later replies are still on the wire).
 
         Returns early when every ID answered, or (replies come in ID order) when the last
         one did.  ``wait_full`` listens until the deadline to catch duplicate answers;
@@ -355,13 +368,22 @@ class FeetechBus(BusSetupOperations):
         if prefix:
             request = prefix + request  # what goes out (and what an adapter echoes)
         wire = len(request) * (2 if echo else 1) + n * (data_len + 6)
-        deadline = (time.monotonic() + wire * self._byte_s + n * self.return_delay_s
-                    + self.adapter_margin_s)
+        sent = time.monotonic()
+        deadline = sent + wire * self._byte_s + n * self.return_delay_s + self.adapter_margin_s
         self._send(request, reply=True)
         stats.transactions += 1
+        if n > 1 and not wait_full:
+            # The wire cannot deliver the first n-1 replies sooner than this: sleep through
+            # them instead of waking once per reply, and take them in one read while the
+            # last reply is still on the wire.
+            early = (len(request) * (2 if echo else 1) + (n - 1) * (data_len + 6)) * self._byte_s
+            wait = sent + early - SLEEP_OVERSHOOT_S - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
         pending = set(ids)
         last = ids[-1]
-        got: dict[int, tuple[int, bytes]] = {}
+        got: dict[int, Any] = {}
+        last_error = stats.last_error
         extra = strangers = 0
         cksum_before = parser.stats.checksum_errors
         discarded_before = parser.stats.bytes_discarded
@@ -401,7 +423,8 @@ class FeetechBus(BusSetupOperations):
             for sid, error, data in parser.feed_raw(chunk, final=final):
                 if sid in pending:
                     pending.discard(sid)
-                    got[sid] = (error, data)
+                    got[sid] = make(sid, error, data)
+                    last_error[sid] = error
                 else:
                     extra += 1
                     strangers += sid not in ids
@@ -417,9 +440,6 @@ class FeetechBus(BusSetupOperations):
         stats.bytes_discarded += parser.stats.bytes_discarded - discarded_before
         stats.protocol_errors += extra if not wait_full else 0
         stats.replies += len(got)
-        last_error = stats.last_error
-        for sid, (error, _) in got.items():
-            last_error[sid] = error
         return _Outcome(got, cksum, extra, strangers)
 
     def _record(self, servo_id: int, ok: bool) -> None:
@@ -443,8 +463,7 @@ class FeetechBus(BusSetupOperations):
             outcome = self._exchange(request, ids, data_len, any_of=len(ids) > 1)
             if outcome.got:
                 self._record(servo_id, True)
-                sid, (error, data) = next(iter(outcome.got.items()))
-                return StatusPacket(sid, error, data)
+                return next(iter(outcome.got.values()))
             corrupted = outcome.checksum_errors > 0
             if not corrupted:
                 self._stats.timeouts += 1
@@ -671,11 +690,10 @@ class FeetechBus(BusSetupOperations):
         return min(max(ticks, limits[0]), limits[1])
 
     def _goal_raw(self, servo_id: int, ticks: int) -> int:
-        info = self._info.get(servo_id)
-        if info is not None and not info.multi_turn and not (
-                info.min_angle_limit <= ticks <= info.max_angle_limit):
+        limits = self.goal_limits(servo_id)
+        if limits is not None and not limits[0] <= ticks <= limits[1]:
             raise ValueError(f"servo {servo_id}: goal {ticks} is outside its angle limits "
-                             f"{info.min_angle_limit}..{info.max_angle_limit}")
+                             f"{limits[0]}..{limits[1]}")
         if not -32767 <= ticks <= 32767:
             raise ValueError(f"goal_position: {ticks} is outside -32767..32767")
         return ticks if ticks >= 0 else (-ticks | 0x8000)
@@ -700,6 +718,19 @@ class FeetechBus(BusSetupOperations):
         start = 41 if acceleration is not None else 42
         length = 2 + (1 if acceleration is not None else 0) + (4 if speed is not None else 0)
         params = bytearray((start, length))
+        if speed is None and acceleration is None:  # the cycle's case: 3 bytes a servo
+            infos = self._info
+            for sid, ticks in goals.items():
+                info = infos.get(sid)
+                if (info is None or not 0 <= ticks <= info.max_angle_limit or info.multi_turn
+                        or ticks < info.min_angle_limit or sid > codec.MAX_SERVO_ID):
+                    raw = self._goal_raw(sid, ticks)  # raises, or a multi-turn/unknown goal
+                    if not 0 <= sid <= codec.MAX_SERVO_ID:
+                        raise ValueError(f"servo id {sid} is outside 0..{codec.MAX_SERVO_ID}")
+                else:
+                    raw = ticks
+                params.extend((sid, raw >> 8, raw & 0xFF) if big else (sid, raw & 0xFF, raw >> 8))
+            return self._packet_of(params)
         for sid, ticks in goals.items():
             if not 0 <= sid <= codec.MAX_SERVO_ID:
                 raise ValueError(f"servo id {sid} is outside 0..{codec.MAX_SERVO_ID}")
@@ -710,13 +741,19 @@ class FeetechBus(BusSetupOperations):
                 if not 0 <= acc <= 254:
                     raise ValueError(f"acceleration: {acc} is outside 0..254")
                 params.append(acc)
-            params += bytes((raw >> 8, raw & 0xFF)) if big else bytes((raw & 0xFF, raw >> 8))
+            params.extend((raw >> 8, raw & 0xFF) if big else (raw & 0xFF, raw >> 8))
             if speed is not None:
                 spd = _speed_raw(speed[sid] if isinstance(speed, Mapping) else speed)
                 params += b"\x00\x00"  # 44: PWM/"time", 0 as the official SDK writes it
-                params += bytes((spd >> 8, spd & 0xFF)) if big else bytes((spd & 0xFF, spd >> 8))
-        body = bytes((codec.BROADCAST_ID, len(params) + 2, Instruction.SYNC_WRITE)) + params
-        return codec.HEADER + body + bytes((~sum(body) & 0xFF,))
+                params.extend((spd >> 8, spd & 0xFF) if big else (spd & 0xFF, spd >> 8))
+        return self._packet_of(params)
+
+    @staticmethod
+    def _packet_of(params: bytearray) -> bytes:
+        """The SYNC WRITE packet around ``params`` (start address, length, per-servo data)."""
+        params[0:0] = (codec.BROADCAST_ID, len(params) + 2, Instruction.SYNC_WRITE)
+        params.append(~sum(params) & 0xFF)
+        return codec.HEADER + params
 
     def sync_write(self, register: Register, values: Mapping[int, int]) -> None:
         """SYNC WRITE one register to several servos (no reply)."""
@@ -734,12 +771,10 @@ class FeetechBus(BusSetupOperations):
         Servos that already missed :data:`DEAD_AFTER_MISSES` cycles in a row are not retried,
         so one dead servo costs one timeout per call, not one per retry.
         """
-        raw = self._sync_read(address, length, ids, retries, b"")
-        return {sid: r if isinstance(r, Miss) else StatusPacket(sid, r[0], r[1])
-                for sid, r in raw.items()}
+        return self._sync_read(address, length, ids, retries, b"", StatusPacket)
 
     def _sync_read(self, address: int, length: int, ids: Sequence[int], retries: int | None,
-                   prefix: bytes) -> dict[int, tuple[int, bytes] | Miss]:
+                   prefix: bytes, make: Callable[[int, int, bytes], T]) -> dict[int, T | Miss]:
         if not self.series.has_sync_read:
             raise ConfigurationError(f"the {self.series.name} series has no SYNC READ")
         ids = tuple(ids)
@@ -749,7 +784,7 @@ class FeetechBus(BusSetupOperations):
                     self._send(prefix)
             return {}
         attempts = (self.retries if retries is None else retries) + 1
-        results: dict[int, tuple[int, bytes]] = {}
+        results: dict[int, T] = {}
         reasons: dict[int, MissReason] = {}
         remaining = ids
         stats = self._stats
@@ -764,7 +799,12 @@ class FeetechBus(BusSetupOperations):
                     if len(self._sync_read_cache) < 64:
                         self._sync_read_cache[key] = request
                 outcome = self._exchange(request, remaining, length,
-                                         prefix=b"" if attempt else prefix)
+                                         prefix=b"" if attempt else prefix, make=make)
+                if not attempt and len(outcome.got) == len(ids):  # every servo answered
+                    consecutive = stats.consecutive_misses
+                    for sid in ids:
+                        consecutive[sid] = 0
+                    return outcome.got
                 results.update(outcome.got)
                 missing = tuple(sid for sid in remaining if sid not in outcome.got)
                 if not missing:
@@ -777,7 +817,7 @@ class FeetechBus(BusSetupOperations):
                                   if stats.consecutive_misses.get(sid, 0) < DEAD_AFTER_MISSES)
                 if not remaining:
                     break
-            out: dict[int, tuple[int, bytes] | Miss] = {}
+            out: dict[int, T | Miss] = {}
             consecutive = stats.consecutive_misses
             for sid in ids:
                 reply = results.get(sid)
@@ -792,7 +832,7 @@ class FeetechBus(BusSetupOperations):
     def sync_read_state(self, ids: Sequence[int], *,
                         retries: int | None = None) -> dict[int, ServoState | Miss]:
         """Addresses 56-63 of every servo in one SYNC READ: per ID a ServoState or a Miss."""
-        return self._states(self._sync_read(STATE_ADDRESS, STATE_LENGTH, ids, retries, b""))
+        return self._sync_read(STATE_ADDRESS, STATE_LENGTH, ids, retries, b"", self._state_of)
 
     def cycle(self, goals: Mapping[int, int], ids: Sequence[int], *,
               speed: int | Mapping[int, int] | None = None,
@@ -804,29 +844,18 @@ class FeetechBus(BusSetupOperations):
         wire are exactly those of the two calls.  A retry resends only the SYNC READ.
         """
         prefix = self._goal_packet(goals, speed, acceleration) if goals else b""
-        return self._states(self._sync_read(STATE_ADDRESS, STATE_LENGTH, ids, retries, prefix))
+        return self._sync_read(STATE_ADDRESS, STATE_LENGTH, ids, retries, prefix, self._state_of)
 
-    def _states(self, raw: Mapping[int, tuple[int, bytes] | Miss]
-                ) -> dict[int, ServoState | Miss]:
-        out: dict[int, ServoState | Miss] = {}
-        big = self._big
-        for sid, reply in raw.items():
-            if isinstance(reply, Miss):
-                out[sid] = reply
-                continue
-            error, d = reply
-            if big:
-                pos, spd, load = d[0] << 8 | d[1], d[2] << 8 | d[3], d[4] << 8 | d[5]
-            else:
-                pos, spd, load = d[1] << 8 | d[0], d[3] << 8 | d[2], d[5] << 8 | d[4]
-            out[sid] = ServoState(
-                sid,
-                -(pos & 0x7FFF) if pos & 0x8000 else pos,
-                -(spd & 0x7FFF) if spd & 0x8000 else spd,
-                -(load & 0x3FF) if load & 0x400 else load & 0x3FF,
-                d[6],
-                d[7],
-                error,
-            )
-        return out
-
+    def _state_of(self, servo_id: int, error: int, data: bytes) -> ServoState:
+        """One servo's reply to the state SYNC READ, decoded (the raw words are
+        sign-magnitude: bit 15 for position and speed, bit 10 for load)."""
+        pos, spd, load, volt, temp = self._state_struct.unpack(data)
+        return ServoState(
+            servo_id,
+            -(pos & 0x7FFF) if pos & 0x8000 else pos,
+            -(spd & 0x7FFF) if spd & 0x8000 else spd,
+            -(load & 0x3FF) if load & 0x400 else load & 0x3FF,
+            volt,
+            temp,
+            error,
+        )
