@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 from bricard_hand_msgs_py import commands as reasons
 from bricard_hand_msgs_py.commands import CommandRefusedError
@@ -91,11 +92,11 @@ class HandConfig:
             )
         )
 
-    @property
+    @cached_property  # asked every bus cycle; the config never changes
     def names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.servos)
 
-    @property
+    @cached_property
     def ids(self) -> tuple[int, ...]:
         return tuple(s.servo_id for s in self.servos)
 

@@ -32,7 +32,8 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from bricard_hand_msgs_py import commands as reasons
 from bricard_hand_msgs_py.commands import CommandCounter
@@ -62,8 +63,9 @@ class HandIOSettings:
     sensor_rate_hz: int | None = None  # the board's sample rate to set (None: its own)
 
 
-@dataclass(frozen=True, slots=True)
-class JointReading:
+class JointReading(NamedTuple):
+    """One servo's state in SI units (a NamedTuple: six are built every bus cycle)."""
+
     name: str
     position: float  # rad
     velocity: float  # rad/s
@@ -509,16 +511,14 @@ class HandIO:
                     True,
                 )
             elif sid in self._readings:
-                old = self._readings[sid]
-                self._readings[sid] = JointReading(
-                    old.name, old.position, 0.0, old.effort, old.load, old.voltage,
-                    old.temperature, old.error, False,
-                )
+                self._readings[sid] = self._readings[sid]._replace(velocity=0.0, fresh=False)
 
     def _check_feedback(self) -> None:
         """Servos missing too many reads in a row are lost; their group is held."""
         assert self.bus is not None
-        misses = self.bus.stats.consecutive_misses
+        misses = self.bus.consecutive_misses()
+        if not self.stats.lost_servos and not any(misses.values()):
+            return  # every servo answered and none was lost: the usual cycle
         limit = self.settings.feedback_loss_cycles
         for sid, name in self._names.items():
             lost = misses.get(sid, 0) >= limit
@@ -549,7 +549,7 @@ class HandIO:
         # What was read before the loss is no longer fresh: it must not be published as if
         # it had been read this cycle (joint_states, palm/state) while the port is gone.
         for sid, reading in self._readings.items():
-            self._readings[sid] = replace(reading, velocity=0.0, fresh=False)
+            self._readings[sid] = reading._replace(velocity=0.0, fresh=False)
         if self.bus is not None:
             self.bus.close()
 

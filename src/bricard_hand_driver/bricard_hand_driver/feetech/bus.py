@@ -282,6 +282,12 @@ class FeetechBus(BusSetupOperations):
         with self._lock:
             return self._stats.copy()
 
+    def consecutive_misses(self) -> dict[int, int]:
+        """Per servo, the reads it missed in a row (a copy): what a bus cycle checks, without
+        copying all of :attr:`stats`."""
+        with self._lock:
+            return dict(self._stats.consecutive_misses)
+
     @property
     def servos(self) -> dict[int, ServoInfo]:
         """What the last :meth:`connect` found, by ID."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from .protocol import ADC_BITS, ADC_SAT_COUNTS, N_CHANNELS, R_FIXED_OHM, SAT_BIT
 
 FINGER_NAMES = ("finger_1", "finger_2", "finger_3")
 _SAT_MASKS = tuple(int(bit) for bit in SAT_BITS)  # plain ints: an IntFlag & per frame is slow
+MAX_TABLE_BITS = 16  # ADCs up to this resolution are calibrated by a look-up table
 PARAM_PREFIX = "sensor"
 
 
@@ -159,8 +160,7 @@ def force_from_adc(code: float, p: SensorParams) -> tuple[float, bool]:
     return force, False
 
 
-@dataclass(frozen=True, slots=True)
-class ForceReading:
+class ForceReading(NamedTuple):
     """One frame's three calibrated forces."""
 
     forces_n: tuple[float, ...]  # tared and filtered, never negative
@@ -195,6 +195,13 @@ class Calibrator:
         self._tare_run: _TareRun | None = None
         self.last_tare: TareResult | None = None
         self._two_pi_fc = 2.0 * math.pi * config.filter_cutoff_hz
+        # force_from_adc of every code the ADC can give, per channel: a frame is then three
+        # look-ups instead of three power laws (a thousand frames a second).
+        self._tables = tuple(
+            tuple(force_from_adc(code, p) for code in range(1 << p.adc_bits))
+            if p.adc_bits <= MAX_TABLE_BITS else ()
+            for p in config.sensors
+        )
 
     @property
     def tare_offsets(self) -> tuple[float, ...]:
@@ -221,10 +228,11 @@ class Calibrator:
         """Calibrate one frame taken at board time ``t_s``."""
         raw: list[float] = []
         sat: list[bool] = []
-        for ch, p in enumerate(self.config.sensors):
-            force, saturated = force_from_adc(adc[ch], p)
+        for table, p, code, mask in zip(self._tables, self.config.sensors, adc, _SAT_MASKS,
+                                        strict=True):
+            force, saturated = table[code] if code < len(table) else force_from_adc(code, p)
             raw.append(force)
-            sat.append(saturated or bool(flags & _SAT_MASKS[ch]))
+            sat.append(saturated or bool(flags & mask))
         if self._tare_run is not None:
             self._accumulate_tare(t_s, raw, sat)
         tared = [max(f - z, 0.0) for f, z in zip(raw, self._tare, strict=True)]

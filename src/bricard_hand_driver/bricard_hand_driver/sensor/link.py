@@ -37,7 +37,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, replace
 from enum import StrEnum
-from typing import Any, Protocol, cast
+from typing import Any, NamedTuple, Protocol, cast
 
 import serial
 
@@ -70,8 +70,7 @@ class LinkState(StrEnum):
     DISCONNECTED = "disconnected"  # the port failed or vanished; reopening periodically
 
 
-@dataclass(frozen=True, slots=True)
-class ForceSample:
+class ForceSample(NamedTuple):
     """One frame of calibrated fingertip forces."""
 
     host_time: float  # the ``now`` of the poll that returned it

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from ..errors import ProtocolError
 from .protocol import (
@@ -68,8 +69,7 @@ class ParserStats:
     overrun_flags: int = 0  # sample frames carrying OVERRUN
 
 
-@dataclass(frozen=True, slots=True)
-class ParsedSample:
+class ParsedSample(NamedTuple):
     """A sample frame with what the tracker found out about it."""
 
     seq: int

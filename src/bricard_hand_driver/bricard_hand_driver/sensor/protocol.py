@@ -151,7 +151,8 @@ class SampleFrame:
             raise ValueError(f"seq {self.seq} is not a u16")
         if not 0 <= self.t_us <= 0xFFFFFFFF:
             raise ValueError(f"t_us {self.t_us} is not a u32")
-        if len(self.adc) != N_CHANNELS or not all(0 <= a <= 0xFFFF for a in self.adc):
+        adc = self.adc  # min/max, not all(): a thousand frames a second pass through here
+        if len(adc) != N_CHANNELS or min(adc) < 0 or max(adc) > 0xFFFF:
             raise ValueError(f"adc {self.adc} is not {N_CHANNELS} u16 values")
         if not 0 <= self.flags <= 0xFF:
             raise ValueError(f"flags {self.flags} is not a u8")
