@@ -204,3 +204,53 @@ def test_a_lost_group_drops_only_its_own_handed_over_goals(
         io._lock.release()
     assert _goals_of(sim, 1, mark) == [palm[1]], "the palm goal must still be written"
     assert _goals_of(sim, 4, mark, 0.0) == []
+
+
+def _spy_bus(io: HandIO, during_first_read: Callable[[], Any] | None = None) -> list[Any]:
+    """Record the bus calls of the cycle: ("read", ids) and ("write", servo ids); run
+    ``during_first_read`` in another thread while the first read still holds the bus."""
+    bus = io.bus
+    assert bus is not None
+    calls: list[Any] = []
+    read, write = bus.sync_read_state, bus.sync_write_goals
+
+    def spy_read(ids: Any, **kw: Any) -> Any:
+        out = read(ids, **kw)
+        calls.append(("read", tuple(ids)))
+        if during_first_read is not None and len(calls) == 1:
+            worker = threading.Thread(target=during_first_read, daemon=True)
+            worker.start()
+            worker.join(5.0)
+        return out
+
+    def spy_write(goals: Any, **kw: Any) -> Any:
+        calls.append(("write", tuple(sorted(goals))))
+        return write(goals, **kw)
+
+    bus.sync_read_state = spy_read  # type: ignore[method-assign]
+    bus.sync_write_goals = spy_write  # type: ignore[method-assign]
+    return calls
+
+
+def test_while_targets_come_the_cycle_reads_fingers_then_palm_with_the_goal_between(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    """A goal that arrives during the fingers' SYNC READ goes out before the palm's."""
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    io.set_targets({"finger_1": present["finger_1"]})  # targets are coming
+    reaction = {"finger_2": present["finger_2"] + 0.05}
+    calls = _spy_bus(io, lambda: io.set_targets(reaction))
+    mark = time.monotonic()
+    cycle = io.read_servos(time.monotonic())
+    assert calls == [("read", (4, 5, 6)), ("write", (5,)), ("read", (1, 2, 3))]
+    assert len(cycle.joints) == 6 and all(j.fresh for j in cycle.joints)
+    assert _goals_of(sim, 5, mark) == [io.hand.goal_ticks(reaction)[5]]
+
+
+def test_an_idle_hand_reads_all_six_servos_in_one_sync_read(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    _, io = rig
+    io.read_servos(time.monotonic())
+    calls = _spy_bus(io)
+    io.read_servos(time.monotonic())  # no target has come yet
+    assert calls == [("read", (1, 2, 3, 4, 5, 6))]

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
+import sys
 import threading
 import time
 from array import array
@@ -303,6 +304,9 @@ class DriverNode(LifecycleNode):
             self.get_logger().error(f"activate failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._cycle_stop.clear()
+        # A fingertip sample (and a goal) must not wait Python's default 5 ms for the GIL
+        # while another thread of this process runs Python: hand it over sooner.
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._threads = [
             threading.Thread(target=self._cycle_loop, name="bus-cycle", daemon=True),
             threading.Thread(target=self._sensor_loop, name="sensor-stream", daemon=True),
@@ -905,6 +909,7 @@ class DriverNode(LifecycleNode):
 #: How long the sensor thread sleeps between reads of the link while nobody takes the forces
 #: (no subscriber, no active in-process controller): well inside ``sensor_stale_timeout``.
 IDLE_SENSOR_POLL_S = 0.02
+SWITCH_INTERVAL_S = 0.0005  # [s] the GIL hand-over between the driver's threads
 
 
 class Audience:
