@@ -193,7 +193,8 @@ class GraspNode(Node):
         self.create_service(Trigger, names.RELEASE, self._on_release)
         self.create_service(Trigger, names.GRASP_STOP, self._on_stop)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._timer = self.create_timer(1.0 / own["step_rate"], self._step)
+        self._timer_period = 1.0 / own["step_rate"]
+        self._timer = self.create_timer(self._timer_period, self._on_timer)
         self._timer.cancel()  # runs while readings are taken
         self._add_command_diagnostics(float(own["diagnostics_rate"]))
         self._publish_state(self.controller.state.value, "started")
@@ -430,6 +431,13 @@ class GraspNode(Node):
                         self.inputs.set_error_bits(i, int(kv.value, 16))
 
     # -- the machine ---------------------------------------------------------------------------
+    def _on_timer(self) -> None:
+        """Step when no sample has stepped the machine for a timer period: while samples
+        come they step it, and a timer step beside them would only contend for the lock
+        that a contact's step needs at once."""
+        if time.monotonic() - self._last_step >= self._timer_period:
+            self._step()
+
     def _step(self) -> None:
         with self._lock:
             now = time.monotonic()
