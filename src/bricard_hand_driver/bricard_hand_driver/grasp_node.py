@@ -45,6 +45,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
@@ -172,16 +173,12 @@ class GraspNode(Node):
         self._gripper_active: _GripperGoal | None = None
         self._driver: DriverNode | None = None
         self._force_subs = [
-            self.create_subscription(
-                WrenchStamped, topic, lambda m, i=i: self._on_force(i, m), self._latest
-            )
+            self._subscribe_readings(WrenchStamped, topic, lambda m, i=i: self._on_force(i, m))
             for i, topic in enumerate(names.FINGER_FORCES)
         ]
         self._joint_subs = [
-            self.create_subscription(JointState, names.JOINT_STATES, self._on_joints,
-                                     self._latest),
-            self.create_subscription(JointState, names.PALM_STATE, self._on_palm_state,
-                                     self._latest),
+            self._subscribe_readings(JointState, names.JOINT_STATES, self._on_joints),
+            self._subscribe_readings(JointState, names.PALM_STATE, self._on_palm_state),
         ]
         self._diagnostics_sub = self.create_subscription(
             DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS
@@ -341,6 +338,16 @@ class GraspNode(Node):
         return SetParametersResult(successful=True)
 
     # -- inputs --------------------------------------------------------------------------------
+    def _subscribe_readings(self, msg_type: Any, topic: str,
+                            handle: Callable[[Any], None]) -> Any:
+        """A readings topic taken as bytes, deserialized only while listening: dormant, the
+        controller does nothing with the driver's ~950 messages a second but drop them."""
+        def on_bytes(data: bytes) -> None:
+            if self._listening:
+                handle(deserialize_message(data, msg_type))
+
+        return self.create_subscription(msg_type, topic, on_bytes, self._latest, raw=True)
+
     def _on_force(self, i: int, msg: WrenchStamped) -> None:
         """One finger_N/force message (the topic); nothing while dormant."""
         if self._listening:
