@@ -724,19 +724,6 @@ class FeetechBus(BusSetupOperations):
         start = 41 if acceleration is not None else 42
         length = 2 + (1 if acceleration is not None else 0) + (4 if speed is not None else 0)
         params = bytearray((start, length))
-        if speed is None and acceleration is None:  # the cycle's case: 3 bytes a servo
-            infos = self._info
-            for sid, ticks in goals.items():
-                info = infos.get(sid)
-                if (info is None or not 0 <= ticks <= info.max_angle_limit or info.multi_turn
-                        or ticks < info.min_angle_limit or sid > codec.MAX_SERVO_ID):
-                    raw = self._goal_raw(sid, ticks)  # raises, or a multi-turn/unknown goal
-                    if not 0 <= sid <= codec.MAX_SERVO_ID:
-                        raise ValueError(f"servo id {sid} is outside 0..{codec.MAX_SERVO_ID}")
-                else:
-                    raw = ticks
-                params.extend((sid, raw >> 8, raw & 0xFF) if big else (sid, raw & 0xFF, raw >> 8))
-            return self._packet_of(params)
         for sid, ticks in goals.items():
             if not 0 <= sid <= codec.MAX_SERVO_ID:
                 raise ValueError(f"servo id {sid} is outside 0..{codec.MAX_SERVO_ID}")
@@ -752,11 +739,6 @@ class FeetechBus(BusSetupOperations):
                 spd = _speed_raw(speed[sid] if isinstance(speed, Mapping) else speed)
                 params += b"\x00\x00"  # 44: PWM/"time", 0 as the official SDK writes it
                 params.extend((spd >> 8, spd & 0xFF) if big else (spd & 0xFF, spd >> 8))
-        return self._packet_of(params)
-
-    @staticmethod
-    def _packet_of(params: bytearray) -> bytes:
-        """The SYNC WRITE packet around ``params`` (start address, length, per-servo data)."""
         params[0:0] = (codec.BROADCAST_ID, len(params) + 2, Instruction.SYNC_WRITE)
         params.append(~sum(params) & 0xFF)
         return codec.HEADER + params
