@@ -232,25 +232,25 @@ def _spy_bus(io: HandIO, during_first_read: Callable[[], Any] | None = None) -> 
     return calls
 
 
-def test_while_targets_come_the_cycle_reads_fingers_then_palm_with_the_goal_between(
+def test_by_group_the_cycle_reads_fingers_then_palm_with_the_goal_between(
         rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
     """A goal that arrives during the fingers' SYNC READ goes out before the palm's."""
     sim, io = rig
     present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
-    io.set_targets({"finger_1": present["finger_1"]})  # targets are coming
     reaction = {"finger_2": present["finger_2"] + 0.05}
     calls = _spy_bus(io, lambda: io.set_targets(reaction))
     mark = time.monotonic()
-    cycle = io.read_servos(time.monotonic())
+    cycle = io.read_servos(time.monotonic(), by_group=True)  # as while a grasp runs
     assert calls == [("read", (4, 5, 6)), ("write", (5,)), ("read", (1, 2, 3))]
     assert len(cycle.joints) == 6 and all(j.fresh for j in cycle.joints)
     assert _goals_of(sim, 5, mark) == [io.hand.goal_ticks(reaction)[5]]
 
 
-def test_an_idle_hand_reads_all_six_servos_in_one_sync_read(
+def test_otherwise_the_cycle_reads_all_six_servos_in_one_sync_read(
         rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
     _, io = rig
-    io.read_servos(time.monotonic())
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    io.set_targets({"finger_1": present["finger_1"]})  # targets alone do not split the read
     calls = _spy_bus(io)
-    io.read_servos(time.monotonic())  # no target has come yet
+    io.read_servos(time.monotonic())
     assert calls == [("read", (1, 2, 3, 4, 5, 6))]

@@ -379,7 +379,10 @@ class DriverNode(LifecycleNode):
         # Stamped when the cycle starts reading (the acquisition time): a thread preempted
         # between the read and the publish must not make what it read look newer than it is.
         stamp_ns = self.get_clock().now().nanoseconds
-        result = io.read_servos(now)
+        # While a grasp controller is active, the groups are read one at a time so that its
+        # reaction to a contact waits for three replies at most.  Not for every target: under
+        # a flood of commands the extra reads held the bus (and a stop) back.
+        result = io.read_servos(now, by_group=bool(self._active_controllers))
         self._cycle_times.append(now)
         if result.reconnected:
             self.get_logger().info("servo bus back: positions re-read and held")

@@ -63,9 +63,6 @@ class HandIOSettings:
     sensor_rate_hz: int | None = None  # the board's sample rate to set (None: its own)
 
 
-SPLIT_READ_S = 1.0  # [s] after a target, the cycle reads the servo groups one at a time
-
-
 class JointReading(NamedTuple):
     """One servo's state in SI units (a NamedTuple: six are built every bus cycle)."""
 
@@ -142,12 +139,11 @@ class HandIO:
         self._groups = {
             s.servo_id: s.name.split("_")[0] for s in hand.servos
         }  # palm_1 -> "palm", finger_2 -> "finger"
-        # The cycle's SYNC READs while targets are coming: the fingers (the grasp's servos),
-        # then the palm.  A goal that arrives during the first is written before the second.
+        # The cycle's SYNC READs while a grasp runs: the fingers (the grasp's servos), then
+        # the palm.  A goal that arrives during the first is written before the second.
         order = sorted(self._groups.values(), key=lambda g: g != "finger")
         self._read_groups = tuple(dict.fromkeys(
             tuple(i for i in hand.ids if self._groups[i] == g) for g in order))
-        self._last_target_at = -float("inf")  # monotonic time of the newest set_targets
 
     # -- lifecycle -------------------------------------------------------------------------
     def configure(self, now: float) -> None:
@@ -309,7 +305,6 @@ class HandIO:
             self.stats.goals_rejected += 1
             self.commands.count_refusal(exc)
             raise
-        self._last_target_at = time.monotonic()
         if not self._lock.acquire(blocking=False):
             with self._pending_lock:
                 self._pending.update(goals)  # newest wins, per servo
@@ -456,8 +451,14 @@ class HandIO:
                                     dropped=True) from exc
 
     # -- the cycle -------------------------------------------------------------------------
-    def read_servos(self, now: float) -> ServoCycle:
-        """One sync read of every servo (the bus cycle); reconnects a vanished bus."""
+    def read_servos(self, now: float, *, by_group: bool = False) -> ServoCycle:
+        """One sync read of every servo (the bus cycle); reconnects a vanished bus.
+
+        ``by_group``: one SYNC READ per servo group, fingers first, with the goals handed
+        over meanwhile written after each (the driver asks for it while a grasp controller
+        is active): a goal (a grasp's reaction to a contact) then waits for at most one
+        group's replies, not all six.
+        """
         with self._lock:
             self.stats.cycles += 1
             reconnected = False
@@ -465,7 +466,7 @@ class HandIO:
                 reconnected = self._try_reconnect(now)
             if self.bus is not None and self._servo_connected:
                 try:
-                    states = self._read_states(now)
+                    states = self._read_states(by_group)
                 except TransportError as exc:
                     self._lost_bus(exc)
                     self._next_reconnect = now + self.settings.reconnect_interval_s
@@ -482,19 +483,12 @@ class HandIO:
                 reconnected=reconnected,
             )
 
-    def _read_states(self, now: float) -> dict[int, ServoState | Miss]:
-        """The cycle's read of every servo, and the goals handed over during it written as
-        soon as the bus is free (servo lock held).
-
-        While targets are coming (one arrived in the last ``SPLIT_READ_S``), the read is one
-        SYNC READ per servo group, fingers first, with the goals written after each: a goal
-        (a grasp's reaction to a contact) then waits at most for one group's replies, not
-        all six.  An idle hand reads all six in one SYNC READ, the cheaper cycle.
-        """
+    def _read_states(self, by_group: bool) -> dict[int, ServoState | Miss]:
+        """The cycle's read of every servo, in one SYNC READ or one per group, and the goals
+        handed over during a group's read written after it (servo lock held)."""
         bus = self.bus
         assert bus is not None
-        groups = self._read_groups if now - self._last_target_at < SPLIT_READ_S else (
-            self.hand.ids,)
+        groups = self._read_groups if by_group else (self.hand.ids,)
         states: dict[int, ServoState | Miss] = {}
         for ids in groups:
             states.update(bus.sync_read_state(ids))
