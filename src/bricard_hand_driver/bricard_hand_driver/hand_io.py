@@ -485,16 +485,22 @@ class HandIO:
 
     def _read_states(self, by_group: bool) -> dict[int, ServoState | Miss]:
         """The cycle's read of every servo, in one SYNC READ or one per group, and the goals
-        handed over during a group's read written after it (servo lock held)."""
+        handed over during a group's read written before the next group's (servo lock held).
+        After the last read they wait for the feedback check, as in a one-read cycle: a goal
+        never goes out just before the hold of a group whose servo was lost in that read."""
         bus = self.bus
         assert bus is not None
         groups = self._read_groups if by_group else (self.hand.ids,)
         states: dict[int, ServoState | Miss] = {}
-        for ids in groups:
+        for k, ids in enumerate(groups):
+            # Between two groups' reads, when every servo so far answered; otherwise, and
+            # after the last read, read_servos writes them once the feedback check (and any
+            # hold) has run.
+            if k and not any(type(st) is Miss for st in states.values()):
+                self._write_pending()
+                if not self._servo_connected:  # the write found the bus gone
+                    raise TransportError(self.stats.last_error)
             states.update(bus.sync_read_state(ids))
-            self._write_pending()
-            if not self._servo_connected:  # the write found the bus gone
-                raise TransportError(self.stats.last_error)
         return states
 
     def poll_sensor(self, now: float) -> SensorPoll:
