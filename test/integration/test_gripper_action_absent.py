@@ -45,7 +45,8 @@ def test_without_control_msgs_the_grasp_controller_runs_without_the_action(
             assert proc.log_text().count("gripper_cmd action off") == 1
             wait_for(lambda: states and states[-1] == "idle", 30, "grasp/state idle")
             client = node.create_client(Trigger, names.RELEASE)
-            reply = call_service(client, Trigger.Request(), "release")
+            # A release of an idle controller changes nothing, so it may be sent again.
+            reply = call_service(client, Trigger.Request(), "release", resend_after=2.0)
             assert reply.success, reply.message
     finally:
         proc.stop()

@@ -68,7 +68,11 @@ def _targets_seen_after_subscribing(node: Any, height: float, delay: float) -> l
 def test_a_grasp_before_the_driver_listens_is_refused_with_the_reason(lone_nodes: Any) -> None:
     node, _ = lone_nodes
     client = node.create_client(Trigger, names.GRASP)
-    reply = call_service(client, Trigger.Request(), "the grasp reply", timeout=30)
+    # A grasp without a driver is refused and runs nothing, so it may be sent again: this
+    # client is new and the grasp node has just started, the case whose first reply a loaded
+    # host drops (see call_service).
+    reply = call_service(client, Trigger.Request(), "the grasp reply", timeout=30,
+                         resend_after=2.0)
     assert not reply.success
     assert "no driver" in reply.message and names.SERVO_TARGETS in reply.message
 
