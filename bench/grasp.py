@@ -8,13 +8,14 @@ clock of its loop, shared with this process):
 
 - **contact -> reaction**: per finger, from the moment the *simulated* fingertip force
   reaches ``contact_threshold`` to stay (``world_force_log``: every force change the physics
-  hands to the sensor board; a damping spike shorter than a 500 Hz board sample does not
+  hands to the sensor board; a damping spike shorter than two 1 kHz board samples does not
   count, ``Trial.crossing``; the figure from the first touch of any length is printed too)
   to the first goal for that finger's servo on the bus that stops or reverses its closing
   ramp (``servo_goal_log``: every goal with its arrival time; 0 ms if the noisy reading
   crossed first and the ramp was already pulled back).  The chain in between: the board's
-  next 500 Hz sample, the driver's sensor thread, the grasp machine, the driver's bus write,
-  and with ``--layouts separate`` two DDS deliveries between processes;
+  next sample (1 kHz, the driver's ``sensor_rate``), the driver's sensor thread, the grasp
+  machine, the driver's bus write, and with ``--layouts separate`` two DDS deliveries
+  between processes (``--breakdown`` splits it);
 - **time to hold**: the grasp request to ``holding`` on ``grasp/state``;
 - **overshoot**: the largest simulated fingertip force until the release, over the target;
 - **steady error**: the time-weighted mean simulated force over the last 0.5 s of the
@@ -86,8 +87,8 @@ FINGER_IDS = (4, 5, 6)
 DEFAULT_OBJECTS = ("sphere_80", "plush_toy", "apple", "sphere_40", "mouse", "plate",
                    "cylinder", "orange")
 END_STATES = {"holding", "empty", "lost", "fault", "idle"}
-#: A crossing counts once the simulated force stays over the threshold this long: one sample
-#: period of the 500 Hz fingertip board (Trial.crossing).
+#: A crossing counts once the simulated force stays over the threshold this long: two sample
+#: periods of the fingertip board at the driver's 1 kHz ``sensor_rate`` (Trial.crossing).
 SUSTAIN_S = 0.002
 #: How long before the simulated crossing a pull-back still counts as the reaction to it.
 LOOKBACK_S = 0.010
@@ -95,6 +96,10 @@ BARS = {"contact_reaction_ratio_p99": 2.0, "overshoot_pct": 15.0, "steady_error_
 SENSOR_RATE = next(p.default for p in DRIVER_PARAMS if p.name == "sensor_rate")
 #: DDS hops between a fingertip sample and the goal it causes, per layout.
 HOPS = {"composed": 0, "separate": 2}
+
+
+def _stamp_s(header: Any) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 def percentile(values: Sequence[float], q: float) -> float:
@@ -143,7 +148,7 @@ class Trial:
         board sample period (``SUSTAIN_S``).
 
         A finger that meets the object while moving pushes a short damping spike (~1 ms)
-        over the threshold and falls back under it as it slows: no 500 Hz sensor is sure to
+        over the threshold and falls back under it as it slows: no 1 kHz sensor is sure to
         see that, so it is not where a reaction can start (``first_touch`` keeps it).
         """
         start = None
@@ -190,9 +195,16 @@ class Trial:
                 out.append(max(0.0, 1000.0 * (t_react - t_cross)))
         return out
 
-    def stages_ms(self, finger: int) -> tuple[float, float, float, float] | None:
-        """crossing -> driver stamps the force (its cycle) -> it arrives here (~ at the grasp
-        node) -> the pulled-back target arrives here (~ at the driver) -> the goal on the bus."""
+    def stages_ms(self, finger: int, in_process: bool) -> tuple[float, ...] | None:
+        """The contact's chain split at the times the topics carry [ms].
+
+        Three processes (``in_process`` False): crossing -> the driver stamps the force (the
+        frame's arrival) -> it arrives here (~ at the grasp node) -> the pulled-back target
+        arrives here (~ at the driver) -> the goal on the bus.  ``hand_node`` (True):
+        crossing -> the driver stamps the force -> the driver stamps the pulled-back goal on
+        servo/applied_targets (once written, or handed to the bus read in progress) -> the
+        goal on the bus (about 0, or slightly below, when it was written at once).
+        """
         t_cross, t_bus = self.crossing(finger), self.reaction(finger)
         if t_cross is None or t_bus is None or not self.force_msgs:
             return None
@@ -201,20 +213,24 @@ class Trial:
         if msg is None:
             return None
         t_arrive, t_stamp = msg
+        t_from = t_stamp if in_process else t_arrive
         name = f"finger_{finger + 1}"
         highest, t_target = None, None
         for a, names_, positions in self.target_msgs:
             if a < self.t_request or name not in names_:
                 continue
             g = positions[names_.index(name)]
-            if a >= t_arrive and highest is not None and g < highest - 1e-4:
+            if a >= t_from and highest is not None and g < highest - 1e-4:
                 t_target = a
                 break
             highest = g if highest is None else max(highest, g)
         if t_target is None:
             return None
-        return tuple(1000.0 * x for x in (t_stamp - t_cross, t_arrive - t_stamp,
-                                            t_target - t_arrive, t_bus - t_target))
+        if in_process:
+            parts = (t_stamp - t_cross, t_target - t_stamp, t_bus - t_target)
+        else:
+            parts = (t_stamp - t_cross, t_arrive - t_stamp, t_target - t_arrive, t_bus - t_target)
+        return tuple(1000.0 * x for x in parts)
 
     def peaks(self) -> list[float]:
         return [max((e[1 + i] for e in self.forces), default=0.0) for i in range(3)]
@@ -280,17 +296,23 @@ class GraspSession:
                 self.node.create_subscription(
                     WrenchStamped, topic,
                     lambda m, i=i: self.force_msgs[i].append((
-                        time.monotonic(),
-                        m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - offset,
-                        m.wrench.force.z)),
+                        time.monotonic(), _stamp_s(m.header) - offset, m.wrench.force.z)),
                     latest,
                 )
-            self.node.create_subscription(
-                JointState, names.SERVO_TARGETS,
-                lambda m: self.target_msgs.append(
-                    (time.monotonic(), list(m.name), list(m.position))),
-                qos.COMMAND,
-            )
+            if layout == "separate":  # when the grasp node's goals reach the driver's side
+                self.node.create_subscription(
+                    JointState, names.SERVO_TARGETS,
+                    lambda m: self.target_msgs.append(
+                        (time.monotonic(), list(m.name), list(m.position))),
+                    qos.COMMAND,
+                )
+            else:  # in-process goals: the driver's own stamp of each one it took
+                self.node.create_subscription(
+                    JointState, names.SERVO_APPLIED_TARGETS,
+                    lambda m: self.target_msgs.append(
+                        (_stamp_s(m.header) - offset, list(m.name), list(m.position))),
+                    qos.COMMAND,
+                )
         self.grasp_srv = self.node.create_client(Trigger, names.GRASP)
         self.release_srv = self.node.create_client(Trigger, names.RELEASE)
         self.param_srv = self.node.create_client(
@@ -562,17 +584,21 @@ def print_layout(summary: Summary, objects: Sequence[str], breakdown: bool) -> N
     print(f"[{summary.layout}]   from the first touch of any length (with the sub-sample damping "
           f"spikes): p50 {f['first_touch_reaction_ms_p50']:.1f} ms, "
           f"p99 {f['first_touch_reaction_ms_p99']:.1f} ms")
-    stages = [st for t in trials for i in range(3) if (st := t.stages_ms(i)) is not None]
-    if breakdown and not stages:
-        print("  stages: none to split (composed: the finger goals do not cross servo/targets)")
-    elif breakdown:
-        labels = ("crossing -> driver's force message", "-> arrival (grasp node side)",
-                  "-> pulled-back target arrives (driver side)", "-> goal on the bus")
+    in_process = HOPS[summary.layout] == 0
+    stages = [st for t in trials for i in range(3)
+              if (st := t.stages_ms(i, in_process)) is not None]
+    if breakdown and stages:
+        labels = (("crossing -> the driver stamps the force", "-> the goal stamped as taken",
+                   "-> the goal on the bus") if in_process else
+                  ("crossing -> driver's force message", "-> arrival (grasp node side)",
+                   "-> pulled-back target arrives (driver side)", "-> goal on the bus"))
         print(f"  stages over {len(stages)} contacts (p50 / p90 / max ms):")
         for k, label in enumerate(labels):
             col = [st[k] for st in stages]
             print(f"    {label:<46} {percentile(col, 50):6.1f} {percentile(col, 90):6.1f} "
                   f"{max(col, default=math.nan):6.1f}")
+    elif breakdown:
+        print("  stages: no contact to split (no force message over the threshold seen)")
     print(f"bench grasp [{summary.layout}]: {summary.line()}", flush=True)
 
 
@@ -609,11 +635,15 @@ def main() -> int:
                         help=f"comma-separated, run one after the other: {', '.join(LAYOUTS)}; "
                         "the last line is the first one's")
     parser.add_argument("--breakdown", action="store_true",
-                        help="also subscribe to the forces and servo/targets and split the "
-                        "contact->reaction latency into its stages (adds load)")
+                        help="also subscribe to the forces and the goals (servo/targets, or "
+                        "servo/applied_targets in hand_node) and split the contact->reaction "
+                        "latency into its stages (adds load; publishes every sample: "
+                        "force_rate = sensor_rate unless --force-rate says otherwise)")
     parser.add_argument("--force-rate", type=float, default=None,
                         help="the driver's force_rate [Hz] (default: its own, 250)")
     args = parser.parse_args()
+    if args.breakdown and args.force_rate is None:
+        args.force_rate = float(SENSOR_RATE)  # a thinned stream's first reading comes late
     prepare_environment(ROOT)  # before any node starts: the DDS set-up, a domain
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
     for name in objects:

@@ -59,8 +59,6 @@ from bricard_hand_driver.sim.objects import get_object, list_objects
 from bricard_hand_driver.stack import prepare_environment, wait_for
 
 MODES = ("closed", "half", "open")
-#: Grasp end states after which the protocol runs: the fingers stay closed where they are.
-CARRYING_STATES = {str(state) for state in CLOSED_END_STATES}
 WORLDS = ("mujoco", "lockstep", "planar")
 #: Paper Table III (successes out of 3), rows in the paper's order, columns Close /
 #: Partially close / Open.  Printed for comparison only.
@@ -136,7 +134,7 @@ def protocol_trial(s: GraspSession, obj: str, mode: str, args: argparse.Namespac
     snapshot = None
     try:
         ended = s.state
-        if ended not in CARRYING_STATES:
+        if ended not in CLOSED_END_STATES:  # the protocol runs: fingers stay closed
             return False, f"grasp ended {ended or 'without a state'}", None
         verdict = "" if ended == "holding" else f"; grasp ended {ended}"
         s.control("protocol_start", hold_s=args.hold)

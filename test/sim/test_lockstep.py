@@ -8,8 +8,8 @@ import pytest
 pytest.importorskip("mujoco")
 
 from bricard_hand_driver.grasp import GraspParams  # noqa: E402
+from bricard_hand_driver.grasp.machine import CLOSED_END_STATES  # noqa: E402
 from bricard_hand_driver.sim.lockstep import (  # noqa: E402
-    CARRYING_STATES,
     SimStackConfig,
     TrialResult,
     run_trial,
@@ -59,7 +59,7 @@ def test_a_grasp_that_did_not_close_is_reported_without_a_protocol() -> None:
     for state in ("fault", "idle"):
         result = TrialResult("orange", "open", state, "servo finger_1 silent", held=False)
         assert result.why == f"grasp ended {state}: servo finger_1 silent"
-    assert set(CARRYING_STATES) == {"holding", "empty", "lost"}
+    assert {"holding", "empty", "lost"} == set(CLOSED_END_STATES)
 
 
 def test_an_unknown_object_lists_the_catalogue() -> None:

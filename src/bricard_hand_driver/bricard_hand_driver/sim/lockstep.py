@@ -51,9 +51,6 @@ BUS_TICK_S = 0.001  #: the servo bus and the world advance in steps of this
 FINGER_IDS = (4, 5, 6)
 PALM_IDS = (1, 2, 3)
 END_STATES = ("holding", "empty", "lost", "fault", "idle")
-#: The paper lifts the hand once the fingers have closed, and only the physics says whether
-#: the object comes along: the protocol runs after any end with the fingers closed.
-CARRYING_STATES = tuple(sorted(str(state) for state in CLOSED_END_STATES))
 PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the object is placed
 
 
@@ -104,7 +101,7 @@ class TrialResult:
     def why(self) -> str:
         ended = "" if self.grasp_state == "holding" else (
             f"; grasp ended {self.grasp_state}: {self.reason}")
-        if self.grasp_state not in CARRYING_STATES:
+        if self.grasp_state not in CLOSED_END_STATES:
             return f"grasp ended {self.grasp_state}: {self.reason}"
         p = self.protocol
         if not p.get("done"):
@@ -231,7 +228,9 @@ def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = Tr
                    grasp_timeout_s)
     result = TrialResult(obj, params.resolved_palm_mode(), hand.state, hand.last_reason,
                          held=False)
-    if hand.state in CARRYING_STATES:
+    # The paper lifts the hand once the fingers have closed, and only the physics says whether
+    # the object comes along: the protocol runs after any end with the fingers closed.
+    if hand.state in CLOSED_END_STATES:
         result.forces_at_hold_n = hand.pads.forces
         spec = ProtocolSpec(hold_s=hold_s)
         hand.world.start_protocol(spec)
