@@ -201,36 +201,52 @@ class Trial:
         Three processes (``in_process`` False): crossing -> the driver stamps the force (the
         frame's arrival) -> it arrives here (~ at the grasp node) -> the pulled-back target
         arrives here (~ at the driver) -> the goal on the bus.  ``hand_node`` (True):
-        crossing -> the driver stamps the force -> the driver stamps the pulled-back goal on
-        servo/applied_targets (once written, or handed to the bus read in progress) -> the
-        goal on the bus (about 0, or slightly below, when it was written at once).
+        crossing -> the driver stamps the sample the reaction answered (the newest before
+        the goal) -> the driver stamps the pulled-back goal on servo/applied_targets (the
+        one nearest the reaction on the bus; stamped once written, or handed to the bus read
+        in progress) -> the goal on the bus (about 0, or slightly below, when it was written
+        at once).  A reading that crossed before the simulated force makes the first stage
+        negative.
         """
         t_cross, t_bus = self.crossing(finger), self.reaction(finger)
         if t_cross is None or t_bus is None or not self.force_msgs:
             return None
+        name = f"finger_{finger + 1}"
+        if in_process:
+            pulled, previous = [], None
+            for t, names_, positions in self.target_msgs:
+                if name in names_:
+                    g = positions[names_.index(name)]
+                    if previous is not None and g < previous - 1e-4:
+                        pulled.append(t)
+                    previous = g
+            if not pulled:
+                return None
+            t_goal = min(pulled, key=lambda t: abs(t - t_bus))
+            t_sample = max((st for _, st, _ in self.force_msgs[finger] if st <= t_goal),
+                           default=None)
+            if t_sample is None:
+                return None
+            return tuple(1000.0 * x for x in (t_sample - t_cross, t_goal - t_sample,
+                                                t_bus - t_goal))
         msg = next(((a, st) for a, st, f in self.force_msgs[finger]
                     if a >= self.t_request and f >= self.threshold_n), None)
         if msg is None:
             return None
         t_arrive, t_stamp = msg
-        t_from = t_stamp if in_process else t_arrive
-        name = f"finger_{finger + 1}"
         highest, t_target = None, None
         for a, names_, positions in self.target_msgs:
             if a < self.t_request or name not in names_:
                 continue
             g = positions[names_.index(name)]
-            if a >= t_from and highest is not None and g < highest - 1e-4:
+            if a >= t_arrive and highest is not None and g < highest - 1e-4:
                 t_target = a
                 break
             highest = g if highest is None else max(highest, g)
         if t_target is None:
             return None
-        if in_process:
-            parts = (t_stamp - t_cross, t_target - t_stamp, t_bus - t_target)
-        else:
-            parts = (t_stamp - t_cross, t_arrive - t_stamp, t_target - t_arrive, t_bus - t_target)
-        return tuple(1000.0 * x for x in parts)
+        return tuple(1000.0 * x for x in (t_stamp - t_cross, t_arrive - t_stamp,
+                                            t_target - t_arrive, t_bus - t_target))
 
     def peaks(self) -> list[float]:
         return [max((e[1 + i] for e in self.forces), default=0.0) for i in range(3)]
@@ -280,11 +296,7 @@ class GraspSession:
             String, names.GRASP_STATE,
             lambda m: self.states.append((time.monotonic(), m.data)), qos.LATCHED,
         )
-        self.palm_l3: list[tuple[float, float]] = []
-        self.node.create_subscription(
-            JointState, names.PALM_STATE,
-            lambda m: self.palm_l3.append((time.monotonic(), m.position[2])), qos.STATE,
-        )
+        self.palm_l3: list[tuple[float, float]] = []  # palm/state while settle_palm waits
         self.palm_pub = self.node.create_publisher(String, names.PALM_MODE_CMD, qos.COMMAND)
         self.force_msgs: list[list[tuple[float, float, float]]] = [[], [], []]
         self.target_msgs: list[tuple[float, list[str], list[float]]] = []
@@ -382,15 +394,27 @@ class GraspSession:
         machine does not read the palm state); on a loaded host the palm can take longer, and
         fingers closing at the previous trial's palm height would touch where they should
         not.  Settling it first keeps every trial at its palm mode.
+
+        Subscribed to palm/state only meanwhile: its 200 Hz in this process (and its
+        publication, which the driver skips while nobody listens) would otherwise load the
+        CPU the measured stack shares, during the grasp itself.
         """
-        self.palm_pub.publish(String(data=mode))
-        t0 = time.monotonic()
-        time.sleep(0.3)
-        while time.monotonic() - t0 < timeout_s:
-            recent = [h for t, h in self.palm_l3 if t >= time.monotonic() - 0.4]
-            if len(recent) > 5 and max(recent) - min(recent) < 3e-4:
-                return
-            time.sleep(0.05)
+        self.palm_l3.clear()
+        sub = self.node.create_subscription(
+            JointState, names.PALM_STATE,
+            lambda m: self.palm_l3.append((time.monotonic(), m.position[2])), qos.STATE,
+        )
+        try:
+            self.palm_pub.publish(String(data=mode))
+            t0 = time.monotonic()
+            time.sleep(0.3)
+            while time.monotonic() - t0 < timeout_s:
+                recent = [h for t, h in self.palm_l3 if t >= time.monotonic() - 0.4]
+                if len(recent) > 5 and max(recent) - min(recent) < 3e-4:
+                    return
+                time.sleep(0.05)
+        finally:
+            self.node.destroy_subscription(sub)
 
     def release(self) -> None:
         if self.state != "idle":
@@ -588,7 +612,7 @@ def print_layout(summary: Summary, objects: Sequence[str], breakdown: bool) -> N
     stages = [st for t in trials for i in range(3)
               if (st := t.stages_ms(i, in_process)) is not None]
     if breakdown and stages:
-        labels = (("crossing -> the driver stamps the force", "-> the goal stamped as taken",
+        labels = (("crossing -> the sample answered (its stamp)", "-> the goal stamped as taken",
                    "-> the goal on the bus") if in_process else
                   ("crossing -> driver's force message", "-> arrival (grasp node side)",
                    "-> pulled-back target arrives (driver side)", "-> goal on the bus"))
