@@ -144,8 +144,8 @@ class Trial:
         return next((e[0] for e in self.forces if e[1 + finger] >= self.threshold_n), None)
 
     def crossing(self, finger: int) -> float | None:
-        """When the simulated tip force reached the contact threshold to stay for at least a
-        board sample period (``SUSTAIN_S``).
+        """When the simulated tip force reached the contact threshold to stay for at least
+        ``SUSTAIN_S`` (two board sample periods).
 
         A finger that meets the object while moving pushes a short damping spike (~1 ms)
         over the threshold and falls back under it as it slows: no 1 kHz sensor is sure to
