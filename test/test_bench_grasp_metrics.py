@@ -49,7 +49,7 @@ def test_a_sustained_crossing_starts_the_clock() -> None:
 
 
 def test_a_damping_spike_shorter_than_a_board_sample_does_not() -> None:
-    # 1 ms over the threshold and back under it: no 500 Hz board is sure to see that
+    # 1 ms over the threshold and back under it: no 1 kHz board is sure to see that
     forces = [[1.0, 0.1, 0, 0], [2.0, 0.4, 0, 0], [2.001, 0.2, 0, 0], [2.006, 0.35, 0, 0]]
     goals = [*ramp(2.006), [2.009, 4, 1990]]
     t = trial(forces, goals)
@@ -76,3 +76,20 @@ def test_an_opening_long_before_and_a_repeated_tick_are_not_reactions() -> None:
 def test_no_crossing_no_figure() -> None:
     forces = [[1.0, 0.1, 0, 0], [2.0, 0.2, 0, 0]]
     assert trial(forces, ramp(3.0)).contact_reaction_ms() == []
+
+
+def test_the_in_process_breakdown_splits_the_figure_at_the_driver_stamps() -> None:
+    # crossing 2.0; the driver stamps samples every 1 ms; the goal that pulls the ramp back
+    # is stamped taken at 2.0016 and reaches the bus at 2.0018 (servo/applied_targets
+    # carries radians: only its fall matters)
+    forces = [[1.0, 0.1, 0, 0], [2.0, 0.5, 0, 0]]
+    goals = [*ramp(2.0), [2.0018, 4, 1990]]
+    t = trial(forces, goals)
+    t.force_msgs = [[(s + 0.0005, s, 0.5 if s >= 2.001 else 0.1)
+                     for s in (1.998, 1.999, 2.000, 2.001)], [], []]
+    names = ["finger_1"]
+    t.target_msgs = [(1.990, names, [1.00]), (1.995, names, [1.01]),
+                     (2.0016, names, [0.99]), (2.010, names, [0.98])]
+    stages = t.stages_ms(0, in_process=True)
+    assert stages == pytest.approx((1.0, 0.6, 0.2))
+    assert sum(stages) == pytest.approx(t.contact_reaction_ms()[0])
