@@ -79,8 +79,11 @@ finger:
   # 0.05 N m/rad.  Rest angles: each spring is wound past the open stop so that all three
   # hold the open finger with the same torque, 0.2 rad x the three springs in series
   # (5.7 mN m): rest_i = -0.2 x (1/k_i) / sum(1/k).  With that preload the joints start to
-  # bend together and share the flexion like their compliances (57/29/14 %).  The planar
-  # simulator keeps its own simplified finger (HandPhysicsConfig, docs/hand-physics.md).
+  # bend together and share the flexion like their compliances (57/29/14 %) where the
+  # finger's weight does not bend them (lying flat).  Hanging fingers down, the weight of
+  # the phalanges beyond a joint adds to its spring, most at the base, and the free finger
+  # shares it about 40/37/23 % (docs/mujoco.md, section 8).  The planar simulator keeps its
+  # own simplified finger (HandPhysicsConfig, docs/hand-physics.md).
   spring_stiffness: [0.05, 0.10, 0.20]
   spring_rest_angles: [-0.114286, -0.057143, -0.028571]
   # One tendon per finger (paper section V) over a pulley at each joint: its moment arm.

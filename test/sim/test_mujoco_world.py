@@ -12,14 +12,16 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.optimize import fsolve
 
 mujoco = pytest.importorskip("mujoco")
 
 from bricard_hand_driver.feetech.control_table import STS  # noqa: E402
 from bricard_hand_driver.feetech.units import rad_to_ticks  # noqa: E402
 from bricard_hand_driver.sim.hardware_sim import main  # noqa: E402
-from bricard_hand_driver.sim.mjcf import build_model, default_spec  # noqa: E402
+from bricard_hand_driver.sim.mjcf import PAD_MASS_KG, build_model, default_spec  # noqa: E402
 from bricard_hand_driver.sim.mujoco_world import (  # noqa: E402
     GeometryError,
     HandMotion,
@@ -32,6 +34,7 @@ from bricard_hand_driver.sim.pty_link import PtyLink  # noqa: E402
 from bricard_hand_driver.sim.servo_bus_sim import SimulatedServo, SimulatedServoBus  # noqa: E402
 from bricard_hand_kinematics import PalmTransmission  # noqa: E402
 from bricard_hand_kinematics.config import DEFAULT_PALM  # noqa: E402
+from bricard_hand_kinematics.joint_model import phalanx_angles  # noqa: E402
 
 TRANSMISSION = PalmTransmission.from_dict(DEFAULT_PALM)
 
@@ -120,6 +123,49 @@ def test_present_position_speed_and_load_come_from_the_models_shaft() -> None:
     assert servo.present_position == pytest.approx(rad_to_ticks(1.0), abs=3)
     # The springs pull the tendon back: the servo holds against them with a small load.
     assert 0 < servo.get_register(STS.PRESENT_LOAD.address) < 100
+
+
+def _hanging_finger_statics(take_up_m: float) -> np.ndarray:
+    """Joint angles of a free finger hanging under gravity whose tendon is shortened by
+    ``take_up_m``: each joint's spring and the weight of the phalanges beyond it against the
+    tendon's torque ``T r_i``, solved with the tendon's length (independent of MuJoCo)."""
+    f = default_spec().geometry.finger
+    lengths, k, rest, r = (np.asarray(v, dtype=float) for v in (
+        f.phalanx_lengths, f.spring_stiffness, f.spring_rest_angles, f.pulley_radii))
+    # Each phalanx's mass at its middle; the tip's pad (1 g, the model's) at the pad.
+    masses = np.asarray(f.phalanx_masses, dtype=float) + (0.0, 0.0, PAD_MASS_KG)
+    centres = 0.5 * lengths
+    centres[2] = (f.phalanx_masses[2] * 0.5 * lengths[2] + PAD_MASS_KG * f.pad_position) \
+        / masses[2]
+
+    def residual(x: np.ndarray) -> list[float]:
+        q, tension = x[:3], x[3]
+        heading = np.cumsum(q)  # from the palm axis, which points down
+        joint_x = np.concatenate(([0.0], np.cumsum(lengths * np.sin(heading))))[:3]
+        mass_x = joint_x + centres * np.sin(heading)
+        weight = [sum(masses[j] * 9.81 * (mass_x[j] - joint_x[i]) for j in range(i, 3))
+                  for i in range(3)]
+        return [*(k * (q - rest) + weight - tension * r), float(r @ q) - take_up_m]
+
+    return fsolve(residual, [take_up_m / r.sum()] * 3 + [1.0])[:3]
+
+
+def test_a_free_finger_settles_where_its_springs_and_weight_balance_the_tendon() -> None:
+    # The hand hangs fingers down: the weight of the phalanges beyond a joint adds to its
+    # spring, most at the base (it carries all three), so the hanging finger shares its
+    # flexion about 40 / 37 / 23 % where the springs alone would give 57 / 29 / 14 %.
+    rig = Rig()
+    f = default_spec().geometry.finger
+    r = np.asarray(f.pulley_radii)
+    for angle in (0.4, 0.9):
+        rig.fingers(angle)
+        rig.run(2.5)
+        for q_model in rig.world.state()["finger_joint_angles_rad"]:
+            q_model = np.asarray(q_model)
+            expected = _hanging_finger_statics(float(r @ q_model))
+            assert q_model == pytest.approx(expected, abs=0.01)
+            springs_only = phalanx_angles(f, float(r @ q_model))
+            assert q_model[0] < springs_only[0] - 0.1  # the estimate in joint_states ignores it
 
 
 def test_fingers_close_on_an_object_wrap_around_it_and_the_pads_feel_it() -> None:

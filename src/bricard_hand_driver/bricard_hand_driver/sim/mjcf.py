@@ -62,6 +62,7 @@ from .objects import SimObject, Solid
 __all__ = [
     "HandModel",
     "HandSpec",
+    "PAD_MASS_KG",
     "SceneOptions",
     "ShaftModel",
     "build_model",
@@ -82,6 +83,7 @@ FINGER_MOUNTS = (0, 1, 2)
 #: (the RP-C7.6-ST is 0.2 mm thin; its silicone cover is assumed 1.5 mm).
 JOINT_DAMPING_NMS_PER_RAD = 0.002
 PAD_THICKNESS_M = 0.0015
+PAD_MASS_KG = 0.001  # the pad and its cover
 #: The support: a table top (0.5 m square) that the object rests on and the hand must
 #: stay clear of, as in the paper's test on a table.
 TABLE_HALF_SIZE_M = 0.25
@@ -450,7 +452,7 @@ class _Builder:
                                                   "finger.pad_position"),
                      type="cylinder", size=_f(half + 0.0012, 0.5 * PAD_THICKNESS_M),
                      pos=_f(*pad_pos), quat=_f(0.7071068, 0.0, 0.7071068, 0.0),
-                     material="pad", mass="0.001", contype="1", conaffinity="0")
+                     material="pad", mass=_f(PAD_MASS_KG), contype="1", conaffinity="0")
                 _sub(body, "site", name=f"finger_{k}_pad_site", type="box",
                      size=_f(0.5 * PAD_THICKNESS_M + 0.002, half + 0.002, half + 0.002),
                      pos=_f(*pad_pos), rgba="1 0.8 0.1 0.0")
