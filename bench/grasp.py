@@ -413,6 +413,10 @@ class GraspSession:
                 if len(recent) > 5 and max(recent) - min(recent) < 3e-4:
                     return
                 time.sleep(0.05)
+            # Not settled (a very loaded host): say so, since the grasp starts anyway.
+            print(f"warning: palm {mode!r} not settled in {timeout_s:.0f} s "
+                  f"({len(self.palm_l3)} palm/state readings); the grasp starts as it is",
+                  file=sys.stderr, flush=True)
         finally:
             self.node.destroy_subscription(sub)
 
