@@ -26,8 +26,10 @@ read and tested anywhere; :mod:`.mujoco_world` compiles it.  What the model is, 
 - **Servo shafts.** Each servo's output shaft is a hinge with the gear train's reflected
   inertia (``armature``) and static friction (``frictionloss``), driven by a ``motor``
   actuator whose torque the servo model computes (:meth:`.SimulatedServo.drive_shaft`).
-- **Pads.** A thin pad on the inner face of each tip phalanx and a ``touch`` sensor site
-  around it: the fingertip force the FSR feels is the contact normal force on the pad.
+- **Pads.** A thin pad on the inner face of each tip phalanx, under a sensing cap: a
+  ``touch`` sensor site over the fingertip's palmar face and round its end
+  (``SENSING_CAP_M``), so the fingertip force the FSR feels is the normal force of every
+  contact on the cap.
 - **Contacts.** Elliptic friction cones and ``impratio`` 10 against slip (Menagerie's
   choice for grippers).  The object's geoms take priority, so its friction and softness
   from the catalogue set every contact it makes; the hand does not collide with itself.
@@ -84,6 +86,12 @@ FINGER_MOUNTS = (0, 1, 2)
 JOINT_DAMPING_NMS_PER_RAD = 0.002
 PAD_THICKNESS_M = 0.0015
 PAD_MASS_KG = 0.001  # the pad and its cover
+#: The fingertip's sensing cap: the RP-C7.6-ST sits under a cap that carries to it every
+#: force on the fingertip's palmar side and round its end, up to this far onto the back
+#: of the end [m] (assumed).  The fingertips first meet an object with their rounded end,
+#: about 11 mm beyond the disc; the paper's sensors record the contact through each of its
+#: grasps (its Fig. 14), which a bare disc the end never presses would not.
+SENSING_CAP_M = 0.004
 #: The support: a table top (0.5 m square) that the object rests on and the hand must
 #: stay clear of, as in the paper's test on a table.
 TABLE_HALF_SIZE_M = 0.25
@@ -453,9 +461,13 @@ class _Builder:
                      type="cylinder", size=_f(half + 0.0012, 0.5 * PAD_THICKNESS_M),
                      pos=_f(*pad_pos), quat=_f(0.7071068, 0.0, 0.7071068, 0.0),
                      material="pad", mass=_f(PAD_MASS_KG), contype="1", conaffinity="0")
+                # What the sensor feels: every contact on the fingertip's cap, from the
+                # disc's near edge over the palmar face and round the end (SENSING_CAP_M).
+                z0, z1 = f.pad_position - half - 0.002, length + radius + 0.002
+                x0, x1 = -(radius + PAD_THICKNESS_M + 0.002), SENSING_CAP_M
                 _sub(body, "site", name=f"finger_{k}_pad_site", type="box",
-                     size=_f(0.5 * PAD_THICKNESS_M + 0.002, half + 0.002, half + 0.002),
-                     pos=_f(*pad_pos), rgba="1 0.8 0.1 0.0")
+                     size=_f(0.5 * (x1 - x0), radius + 0.002, 0.5 * (z1 - z0)),
+                     pos=_f(0.5 * (x0 + x1), 0.0, 0.5 * (z0 + z1)), rgba="1 0.8 0.1 0.0")
                 _sub(body, "site", name=f"finger_{k}_tip_site", pos=_f(0, 0, length),
                      size="0.002")
             parent = body
