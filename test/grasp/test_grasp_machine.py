@@ -988,6 +988,29 @@ def test_closing_waits_for_a_first_fingertip_sample() -> None:
     assert "no fingertip sample yet" in (run.commands[-1].reason or "")
 
 
+@pytest.mark.parametrize(("ratio", "confirmed"), [(0.6, True), (1.0, False)])
+def test_a_force_hovering_at_the_threshold_confirms_contact(ratio: float, confirmed: bool) -> None:
+    # an object that gives way at the threshold (the MuJoCo world's orange, lifted off its
+    # support by the fingertips) holds the force just around it: 0.31, 0.27, 0.31, ...  Each
+    # dip restarted a strict count and each crossing stopped the ramp, so the finger waited
+    # there until the closing timeout; the release level lets the run continue
+    params = P.with_changes(contact_release_ratio=ratio)
+    run = Run(GraspController(params))
+    t = to_closing(run)
+    angles = (0.4, 0.4, 0.4)
+    for k in range(30):
+        t += DT
+        force = 0.31 if k % 2 == 0 else 0.27
+        cmd = run.ctl.step(inputs((force, force, force), angles), t)
+        if cmd.state != "closing":
+            break
+    if confirmed:
+        assert cmd.state == "squeezing" and "force" in (cmd.reason or ""), cmd
+    else:
+        assert cmd.state == "closing"
+        assert all(f.mode.value == "approach" for f in run.ctl.machine.fingers)
+
+
 def test_contact_takes_contact_time_s_as_well_as_contact_samples() -> None:
     # at 1 kHz three samples over the threshold span 2 ms: a finger's impact spike is that
     # long, and must not confirm a contact; the same force held for contact_time_s does

@@ -720,6 +720,17 @@ def _preshaping(machine: GraspMachine, inputs: GraspInputs, now: float) -> Phase
     return Phase(machine, [None, None, None])
 
 
+def _contact_count(params: GraspParams, count: int, force_n: float) -> int:
+    """The run of fresh samples over the contact threshold, with this sample.
+
+    A run under way continues down to ``contact_release_ratio`` of the threshold: a contact
+    whose force hovers at the threshold (an object that gives way there) is still
+    confirmed, where a strict threshold would restart the count on every dip.
+    """
+    level = params.contact_threshold_n * (params.contact_release_ratio if count else 1.0)
+    return count + 1 if force_n >= level else 0
+
+
 def _closing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Phase:
     params = machine.params
     goals: Goals = [None, None, None]
@@ -732,8 +743,8 @@ def _closing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float) 
         travel = params.travels_rad[i]
         count, since = track.contact_count, track.contact_since
         if reading.force_fresh:
-            over = track.force_n >= params.contact_threshold_n
-            count = count + 1 if over else 0
+            count = _contact_count(params, count, track.force_n)
+            over = count > 0
             since = (since if since is not None and count > 1 else now) if over else None
         # The backups judge fresh servo readings only: a gap in the readings (a loaded
         # host) is neither a load sample nor time spent not moving.
@@ -974,7 +985,7 @@ def _reapproach(
     goal = track.goal_a if track.goal_a is not None else present
     count = track.contact_count
     if reading.force_fresh:
-        count = count + 1 if track.force_n >= params.contact_threshold_n else 0
+        count = _contact_count(params, count, track.force_n)
     if count >= params.contact_samples:
         updated = replace(
             track, mode=FingerMode.SQUEEZE, contact_count=0, off_count=0, had_force=True,
