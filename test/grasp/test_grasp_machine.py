@@ -988,27 +988,41 @@ def test_closing_waits_for_a_first_fingertip_sample() -> None:
     assert "no fingertip sample yet" in (run.commands[-1].reason or "")
 
 
-@pytest.mark.parametrize(("ratio", "confirmed"), [(0.6, True), (1.0, False)])
-def test_a_force_hovering_at_the_threshold_confirms_contact(ratio: float, confirmed: bool) -> None:
+def test_a_force_hovering_at_the_threshold_confirms_contact() -> None:
     # an object that gives way at the threshold (the MuJoCo world's orange, lifted off its
-    # support by the fingertips) holds the force just around it: 0.31, 0.27, 0.31, ...  Each
-    # dip restarted a strict count and each crossing stopped the ramp, so the finger waited
-    # there until the closing timeout; the release level lets the run continue
-    params = P.with_changes(contact_release_ratio=ratio)
-    run = Run(GraspController(params))
+    # support by the fingertips) holds the force just around it: 0.31, 0.27, 0.31, ... until
+    # the finger has pressed 0.02 rad further.  The servo lags one cycle behind its goal.
+    # A finger stopped at its present angle on every crossing never got further (a dip let
+    # the goal on by one step, the next crossing took it back) and waited until the closing
+    # timeout; after the first touch it goes on closing at the touch speed instead
+    run = Run()
     t = to_closing(run)
-    angles = (0.4, 0.4, 0.4)
-    for k in range(30):
+    present = goal = 0.0
+    touched_at = None
+    goals = []
+    for k in range(300):
         t += DT
-        force = 0.31 if k % 2 == 0 else 0.27
-        cmd = run.ctl.step(inputs((force, force, force), angles), t)
+        if present < 0.3:
+            force = 0.0  # closing towards the object, 0.3 rad away
+        elif touched_at is not None and present >= touched_at + 0.02:
+            force = 0.5
+        else:
+            force = 0.31 if k % 2 == 0 else 0.27
+        cmd = run.ctl.step(inputs((force,) * 3, (present,) * 3), t)
+        if touched_at is None and run.ctl.machine.fingers[0].touched:
+            touched_at = present
+        present = goal  # one cycle behind
+        if cmd.finger_goals[0] is not None:
+            goal = cmd.finger_goals[0]
+        if touched_at is not None:
+            goals.append(goal)
         if cmd.state != "closing":
             break
-    if confirmed:
-        assert cmd.state == "squeezing" and "force" in (cmd.reason or ""), cmd
-    else:
-        assert cmd.state == "closing"
-        assert all(f.mode.value == "approach" for f in run.ctl.machine.fingers)
+    assert cmd.state == "squeezing" and "force" in (cmd.reason or ""), cmd
+    # closing on from the first touch to the confirmation (which holds at the contact angle)
+    closing_on = goals[1:-1]
+    assert all(b >= a for a, b in zip(closing_on, closing_on[1:], strict=False))
+    assert present >= touched_at + 0.02
 
 
 def test_contact_takes_contact_time_s_as_well_as_contact_samples() -> None:

@@ -720,17 +720,6 @@ def _preshaping(machine: GraspMachine, inputs: GraspInputs, now: float) -> Phase
     return Phase(machine, [None, None, None])
 
 
-def _contact_count(params: GraspParams, count: int, force_n: float) -> int:
-    """The run of fresh samples over the contact threshold, with this sample.
-
-    A run under way continues down to ``contact_release_ratio`` of the threshold: a contact
-    whose force hovers at the threshold (an object that gives way there) is still
-    confirmed, where a strict threshold would restart the count on every dip.
-    """
-    level = params.contact_threshold_n * (params.contact_release_ratio if count else 1.0)
-    return count + 1 if force_n >= level else 0
-
-
 def _closing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float) -> Phase:
     params = machine.params
     goals: Goals = [None, None, None]
@@ -743,8 +732,8 @@ def _closing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float) 
         travel = params.travels_rad[i]
         count, since = track.contact_count, track.contact_since
         if reading.force_fresh:
-            count = _contact_count(params, count, track.force_n)
-            over = count > 0
+            over = track.force_n >= params.contact_threshold_n
+            count = count + 1 if over else 0
             since = (since if since is not None and count > 1 else now) if over else None
         # The backups judge fresh servo readings only: a gap in the readings (a loaded
         # host) is neither a load sample nor time spent not moving.
@@ -791,10 +780,13 @@ def _closing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float) 
                 had_force=kind is ContactKind.FORCE,
             )
             goals[i] = _goal_angle(params, i, hold)
-        elif count > 0:
-            # a first sample over the threshold: stop where the finger is while the next
+        elif count > 0 and not track.touched:
+            # the first sample over the threshold: stop where the finger is while the next
             # samples confirm it, so the confirmation delay does not push into the object;
-            # from now on this finger closes at the touch speed only
+            # from now on this finger closes at the touch speed only, and goes on closing
+            # while later samples confirm: an object that gives way at the threshold holds
+            # the force just around it, and a finger stopped at each crossing would wait
+            # there until the closing timeout
             new_goal = min(goal, _clamp_a(params, i, present))
             tracks[i] = replace(
                 track, goal_a=new_goal, contact_count=count, contact_since=since,
@@ -985,7 +977,7 @@ def _reapproach(
     goal = track.goal_a if track.goal_a is not None else present
     count = track.contact_count
     if reading.force_fresh:
-        count = _contact_count(params, count, track.force_n)
+        count = count + 1 if track.force_n >= params.contact_threshold_n else 0
     if count >= params.contact_samples:
         updated = replace(
             track, mode=FingerMode.SQUEEZE, contact_count=0, off_count=0, had_force=True,

@@ -67,10 +67,6 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         ParamSpec("contact_time_s", 0.0, 1.0, "s",
                   "and the time they must span, so a confirmation means the same at any "
                   "sample rate (a finger's sub-millisecond impact spike is no contact)"),
-        ParamSpec("contact_release_ratio", 0.1, 1.0, "fraction",
-                  "once a sample has crossed the threshold, the next ones keep counting while "
-                  "they stay above this fraction of it (hysteresis: a force that hovers at "
-                  "the threshold still confirms; 1.0 for none)"),
         ParamSpec("contact_load_threshold", 0.05, 1.0, "fraction",
                   "servo load (fraction of full torque) that counts as contact (backup)"),
         ParamSpec("stall_time_s", 0.02, 5.0, "s",
@@ -196,7 +192,6 @@ class GraspParams:
     contact_threshold_n: float = 0.3
     contact_samples: int = 3
     contact_time_s: float = 0.01
-    contact_release_ratio: float = 0.6
     contact_load_threshold: float = 0.4
     stall_time_s: float = 0.3
     stall_tolerance_rad: float = 0.01
