@@ -48,12 +48,14 @@ from .streams import (
 @scenario(
     "flood", "command flood at 1 kHz (palm/height_cmd and servo/targets)",
     """1 kHz of valid palm heights (through kinematics) and 1 kHz of finger targets (straight to
-    the driver) for 5 s (quick) or 30 s (soak): the bus cycle keeps running (the servo reads the
-    simulator answers at >= 30 % of their rate before the flood), stop answers within 0.5 s in
-    the middle of the flood, commands are applied in the order they were sent (never an older
-    one after a newer one), one command after the flood is applied at once, memory stays bounded
-    (RSS growth <= 20 MiB per node), no crash. Commands lost counts those coalesced or dropped
-    by the keep-last-10 command QoS and the driver's one-write-per-message path.""",
+    the driver), sent by a process of their own, for 5 s (quick) or 30 s (soak): the bus cycle
+    keeps running (the servo reads the simulator answers: at >= 30 % of their rate before the
+    flood in bench/faults.py, >= 5 Hz in the tests), a stop in the middle of the flood holds
+    (answered within 0.5 s in bench/faults.py, 3 s in the tests), commands are applied in the
+    order they were sent (never an older one after a newer one), one command after the flood
+    is applied at once, memory stays bounded (RSS growth <= 20 MiB per node), no crash.
+    Commands lost counts those coalesced or dropped by the keep-last-10 command QoS and the
+    driver's one-write-per-message path.""",
 )
 def flood(stack: FaultStack, d: Durations, out: Outcome) -> None:
     drain(stack)
@@ -61,11 +63,11 @@ def flood(stack: FaultStack, d: Durations, out: Outcome) -> None:
     baseline = joint_rate(stack)
     now = time.monotonic()
     bus_baseline = bus_rate(stack, now - 1.0, now)
-    streams = CommandStreams(stack, d.flood_hz, steps=1000)
+    streams = CommandStreams(stack, d.flood_hz, steps=1000, own_process=True)
     skip = (math.inf, math.inf)
     with GoalWatcher(stack) as watcher:
+        streams.start()  # returns once the sender's topics have their subscribers
         t0 = time.monotonic()
-        streams.start()
         try:
             time.sleep(d.flood_s / 2)
             ts = time.monotonic()
@@ -73,8 +75,9 @@ def flood(stack: FaultStack, d: Durations, out: Outcome) -> None:
             took = time.monotonic() - ts
             # the stop's holds, and the grasp controller holding the fingers on stop_event
             skip = (ts, ts + took + 0.5)
-            out.check(reply.success and took <= 0.5,
-                      f"stop during the flood: {reply.success} after {took:.3f} s")
+            out.check(reply.success and took <= d.flood_stop_limit_s,
+                      f"stop during the flood: {reply.success} after {took:.3f} s (allowed: "
+                      f"{d.flood_stop_limit_s} s)")
             out.note(f"stop answered in {took * 1000:.0f} ms during the flood")
             time.sleep(d.flood_s / 2)
         finally:
@@ -85,7 +88,7 @@ def flood(stack: FaultStack, d: Durations, out: Outcome) -> None:
     # starved driver takes late is a miss, and that cycle's joint_states leaves the servo
     # out, so complete joint_states fall faster than the cycle does: their rate is a note.
     reads = bus_rate(stack, t0, t1)
-    out.check(reads >= max(0.3 * bus_baseline, MIN_RATE_HZ),
+    out.check(reads >= max(d.flood_bus_fraction * bus_baseline, MIN_RATE_HZ),
               f"the bus cycle read servos at {reads:.0f} Hz during the flood (before the "
               f"fault: {bus_baseline:.0f} Hz)")
     stack.joints.caught_up(t1)

@@ -40,12 +40,18 @@ class Durations:
     #: generous in the tests (a pass/fail test must not hang on a timing a loaded machine
     #: misses), the bar of 100 ms in bench/faults.py, which measures it
     command_limit_s: float = 2.0
+    #: how long a stop may take in the middle of a 1 kHz command flood [s], and the share of
+    #: its rate before the flood that the bus cycle keeps during it: generous in the tests
+    #: (a loaded host starves the driver and the suite alike), the bars in bench/faults.py
+    flood_stop_limit_s: float = 3.0
+    flood_bus_fraction: float = 0.0
 
 
 QUICK = Durations("quick", corruption_s=10.0, flood_s=5.0, flood_hz=1000.0, malformed_n=1000,
                   outages_s=(0.6,), combined_s=6.0, memory_limit_mb=20.0)
 FULL = Durations("full", corruption_s=60.0, flood_s=30.0, flood_hz=1000.0, malformed_n=10_000,
-                 outages_s=(0.05, 0.6, 2.0), combined_s=60.0, memory_limit_mb=20.0)
+                 outages_s=(0.05, 0.6, 2.0), combined_s=60.0, memory_limit_mb=20.0,
+                 flood_stop_limit_s=0.5, flood_bus_fraction=0.3)
 
 
 # -- outcomes -----------------------------------------------------------------------------------

@@ -15,10 +15,11 @@ from collections.abc import Sequence
 
 from std_msgs.msg import Float64
 
-from bricard_hand_msgs_py import names
+from bricard_hand_driver.stack.command_sender import SenderProcess, StreamPlan, publish_streams
 
 from .fault_stack import (
     FINGER_IDS,
+    NAMESPACE,
     PALM_IDS,
     FaultStack,
     angle_of,
@@ -34,25 +35,34 @@ from .scenario import (
 # -- what the stack is sent -----------------------------------------------------------------------
 class CommandStreams:
     """Valid palm heights (through the kinematics node) and finger targets (straight to the
-    driver) at a fixed rate, on a thread; every command's expected goal ticks are kept so that
-    :meth:`lost` can match commands one to one against the goals the simulator received."""
+    driver) at a fixed rate, on a thread (or, ``own_process``, from a process of its own:
+    :mod:`~bricard_hand_driver.stack.command_sender`); every command's expected goal ticks are
+    kept so that :meth:`lost` can match commands one to one against the goals the simulator
+    received (``sent`` is filled once :meth:`stop` returns when in a process of its own)."""
 
     def __init__(self, stack: FaultStack, rate_hz: float = 20.0, *, palm: bool = True,
-                 fingers: bool = True, steps: int = 41) -> None:
+                 fingers: bool = True, steps: int = 41, own_process: bool = False) -> None:
         self.stack = stack
-        self.period = 1.0 / rate_hz
-        self.palm, self.fingers = palm, fingers
         low, high = (0.055, 0.075) if steps <= 50 else (0.05, 0.08)
-        self.heights = [low + (high - low) * k / (steps - 1) for k in range(steps)]
-        self.palm_ticks = [ticks_of(stack.workspace.servo_targets_for_height(h)[0])
-                           for h in self.heights]
+        heights = [low + (high - low) * k / (steps - 1) for k in range(steps)]
         span = 400 if steps <= 50 else steps - 1
-        self.finger_ticks = [2000 + round(span * k / (steps - 1)) for k in range(steps)]
+        finger_ticks = [2000 + round(span * k / (steps - 1)) for k in range(steps)]
+        self.plan = StreamPlan(
+            period_s=1.0 / rate_hz, heights=heights,
+            palm_ticks=[ticks_of(stack.workspace.servo_targets_for_height(h)[0])
+                        for h in heights],
+            finger_angles=[angle_of(t) for t in finger_ticks], finger_ticks=finger_ticks,
+            palm_id=PALM_IDS[0], finger_id=FINGER_IDS[0], palm=palm, fingers=fingers)
+        self.own_process = own_process
         self.sent: dict[int, list[tuple[float, int]]] = {PALM_IDS[0]: [], FINGER_IDS[0]: []}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._process: SenderProcess | None = None
 
     def start(self) -> CommandStreams:
+        if self.own_process:
+            self._process = SenderProcess(self.plan, NAMESPACE)
+            return self
         self._thread = threading.Thread(target=self._run, name="commands", daemon=True)
         self._thread.start()
         return self
@@ -61,6 +71,8 @@ class CommandStreams:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(5.0)
+        if self._process is not None:
+            self.sent = self._process.stop()
 
     def __enter__(self) -> CommandStreams:
         return self.start()
@@ -69,28 +81,8 @@ class CommandStreams:
         self.stop()
 
     def _run(self) -> None:
-        s = self.stack
-        deadline = time.monotonic()
-        i = 0
-        n = len(self.heights)
-        while not self._stop.is_set():
-            k = i % n
-            if self.palm:
-                t = time.monotonic()
-                s.height_pub.publish(Float64(data=self.heights[k]))
-                self.sent[PALM_IDS[0]].append((t, self.palm_ticks[k]))
-            if self.fingers:
-                angle = angle_of(self.finger_ticks[k])
-                t = time.monotonic()
-                s.targets_pub.publish(joint_state(names.FINGER_SERVOS, [angle] * 3))
-                self.sent[FINGER_IDS[0]].append((t, self.finger_ticks[k]))
-            i += 1
-            deadline += self.period
-            delay = deadline - time.monotonic()
-            if delay < -self.period:
-                deadline = time.monotonic()
-            elif delay > 0:
-                time.sleep(delay)
+        publish_streams(self.plan, self.stack.height_pub, self.stack.targets_pub,
+                        self._stop.is_set, self.sent)
 
     def out_of_order(self, goals: Sequence[tuple[float, int, int]], window: float = 0.5,
                      skip: tuple[float, float] = (math.inf, math.inf)) -> int:
