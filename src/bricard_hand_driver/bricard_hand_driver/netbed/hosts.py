@@ -13,8 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bricard_hand_msgs_py.dds_network import PROFILE_FILES
-
 from ..sim.core import send_control
 from ..stack import NAMESPACE, Process, executable, sim_args, workspace_root
 from .namespaces import NetBed
@@ -43,10 +41,8 @@ class Discovery:
         return f"{self.automatic_range}{peers}"
 
 
-#: What a host's processes never inherit: the deprecated switch would override the range, and
-#: the stacks' loopback-only Fast DDS profile (``stack.environment``) would keep them off the
-#: bed's network.
-UNSET = ("ROS_LOCALHOST_ONLY", *PROFILE_FILES)
+#: The deprecated switch would override the range; a host's processes never inherit it.
+UNSET = ("ROS_LOCALHOST_ONLY",)
 
 
 class AgentHandle:

@@ -14,12 +14,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from bricard_hand_msgs_py.dds_network import PROFILE_FILES
-
 from .processes import WS_ENV
 
-#: Fast DDS on 127.0.0.1 over UDP, no shared memory (:func:`prepare_environment`).
-LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_loopback.xml")
 #: Held for the life of the process: the domain claim (and its lock file, below).
 _HELD: list[Any] = []
 
@@ -29,29 +25,22 @@ def prepare_environment(root: Path | None = None, *, isolate: bool = True) -> in
     domain (None without ``isolate``).  Variables already set are kept.
 
     - ``BRICARD_WS``: the workspace whose ``install/`` and ``config/`` are used (``root``);
-    - Fast DDS on the loopback over UDP, without shared memory: the profile
-      :data:`LOOPBACK_PROFILE` (``FASTRTPS_DEFAULT_PROFILES_FILE``) and the discovery range
-      ``SUBNET``, confined to 127.0.0.1 by the profile.  Fast DDS's shared-memory transport
-      leaves its segments in /dev/shm when a process is killed, and a later participant that
-      reuses the port can then fail to discover (or hear) another (eProsima/Fast-DDS#5053,
-      ros2/rmw_fastrtps#699; seen here: a grasp node restarted after a SIGKILL that nobody
-      heard); the stacks kill and restart nodes on purpose.  ``LOCALHOST`` would bring shared
-      memory back: under it rmw_fastrtps installs its transports itself and reads neither the
-      profile nor ``FASTDDS_BUILTIN_TRANSPORTS``.  A profile of the user's own is kept, and
-      with it the range (``LOCALHOST`` unless set);
-    - ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` for a process started without the profile (a
-      network test bed's hosts);
+    - ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: nothing leaves the computer.  Under it
+      Jazzy's rmw_fastrtps installs shared memory and a loopback UDPv4 transport itself, so the
+      stacks' data goes through shared memory (``/dev/shm/fastrtps_*`` in every node's maps);
+    - ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: read only where the range is not ``LOCALHOST`` (a
+      network test bed's hosts set their own), where it keeps Fast DDS off shared memory, whose
+      segments a killed process leaves in /dev/shm (eProsima/Fast-DDS#5053).  The stacks do
+      not use UDP alone on one computer: the fault suite under load overflowed the loopback
+      sockets' receive buffers (1 763 datagrams dropped in one run, replies and diagnostics
+      seconds late, 6 scenarios failed), where shared memory keeps up;
     - ``RCUTILS_COLORIZED_OUTPUT=0`` (plain logs);
     - ``ROS_DOMAIN_ID``: one no other stack started from here holds (:func:`isolate_ros_domain`).
     """
     if root is not None:
         os.environ.setdefault(WS_ENV, str(Path(root).resolve()))
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
-    if any(os.environ.get(name) for name in PROFILE_FILES):
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    else:
-        os.environ[PROFILE_FILES[0]] = str(LOOPBACK_PROFILE)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     return isolate_ros_domain() if isolate else None
 
