@@ -238,7 +238,10 @@ class DriverNode(LifecycleNode):
         self.create_service(
             SetBool, names.TORQUE_ENABLE, self._on_torque, callback_group=self._cmd_group
         )
-        self.create_service(Trigger, names.STOP, self._on_stop, callback_group=self._cmd_group)
+        # The stop has a thread of its own: in the executor's queue it waited behind a command
+        # flood for seconds on a loaded host (docs/faults.md).
+        self._stop_service = ServiceThread(self, "stop")
+        self._stop_service.node.create_service(Trigger, names.STOP, self._on_stop)
         # hardware_id names the hand (namespace) and the port behind each status
         hand_id = f"bricard_hand {self.get_namespace()}"
         self._servo_hw = f"{hand_id} {self.p['servo_port']}"
@@ -731,33 +734,16 @@ class DriverNode(LifecycleNode):
         self._tare_ok: bool | None = None
         self._tare_lock = threading.Lock()  # the waits: service thread and executor thread
         self.create_subscription(String, names.GRASP_STATE, self._on_grasp_state, qos.LATCHED)
-        self._tare_node = Node(f"{self.get_name()}_tare", namespace=self.get_namespace(),
-                               context=self.context, start_parameter_services=False)
-        self._tare_node.create_service(Trigger, names.TARE, self._on_tare)
-        self._tare_executor = SingleThreadedExecutor(context=self.context)
-        self._tare_executor.add_node(self._tare_node)
-        self._tare_spinning = threading.Event()
-        self._tare_spinning.set()
-        self._tare_thread = threading.Thread(target=self._spin_tare_service, name="tare-service",
-                                             daemon=True)
-        self._tare_thread.start()
+        self._tare_service = ServiceThread(self, "tare")
+        self._tare_service.node.create_service(Trigger, names.TARE, self._on_tare)
         self._tare_timer = self.create_timer(0.05, self._tare_tick)
         self._tare_timer.cancel()
         self.diagnostics.add("sensor tare", self._tare_task)
 
-    def _spin_tare_service(self) -> None:
-        while self._tare_spinning.is_set() and self.context.ok():
-            try:
-                self._tare_executor.spin_once(timeout_sec=0.2)
-            except (ExternalShutdownException, KeyboardInterrupt):
-                return
-
     def destroy_node(self) -> None:
-        """The tare service's node and thread go first."""
-        self._tare_spinning.clear()
-        self._tare_thread.join(timeout=2.0)
-        self._tare_executor.shutdown(timeout_sec=1.0)
-        self._tare_node.destroy_node()
+        """The service nodes and their threads go first."""
+        self._stop_service.close()
+        self._tare_service.close()
         super().destroy_node()
 
     def _on_grasp_state(self, msg: String) -> None:
@@ -947,6 +933,36 @@ def _seconds(stamp_ns: int) -> float:
 def close_driver(node: DriverNode) -> None:
     """Stop the bus threads and relax the servos (``relax_on_shutdown``), in any state."""
     node.on_shutdown(None)  # type: ignore[arg-type]
+
+
+class ServiceThread:
+    """A node of the driver's own (``<driver>_<suffix>``, same namespace) spun by a thread of
+    its own, for a service that must not wait in the executor's queue (the stop, behind a
+    command flood) or must not hold it (the tare, through its averaging window)."""
+
+    def __init__(self, parent: Node, suffix: str) -> None:
+        self.node = Node(f"{parent.get_name()}_{suffix}", namespace=parent.get_namespace(),
+                         context=parent.context, start_parameter_services=False)
+        self._executor = SingleThreadedExecutor(context=parent.context)
+        self._executor.add_node(self.node)
+        self._spinning = threading.Event()
+        self._spinning.set()
+        self._thread = threading.Thread(target=self._spin, name=f"{suffix}-service",
+                                        daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self._spinning.is_set() and self.node.context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=0.2)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                return
+
+    def close(self) -> None:
+        self._spinning.clear()
+        self._thread.join(timeout=2.0)
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
