@@ -168,6 +168,22 @@ def test_an_open_goal_succeeds_when_every_finger_is_open() -> None:
     assert plant.ctl.state is GraspState.IDLE
 
 
+def test_an_open_goal_succeeds_when_a_finger_springs_back_after_it_opened() -> None:
+    """The release ended on every finger open; a finger measured just past the tolerance at
+    the next feedback tick (composed layout, a finger that bounced) must not abort it."""
+    plant = Plant(contact=(0.8, 0.9, 1.0))
+    plant.until_done(plant.begin(2.5, 3.0))
+    run = plant.begin(0.0, 1.0)
+    while plant.ctl.state is not GraspState.IDLE:
+        plant.step()
+    plant.present[0] = PARAMS.open_tolerance_rad + 0.002
+    fingers = tuple(FingerInput(0.0, True, a) for a in plant.present)
+    plant.ctl.step(GraspInputs(fingers, 0.0), plant.t + DT)  # type: ignore[arg-type]
+    outcome, st, reason = gc.judge(run, plant.ctl)
+    assert outcome is gc.Outcome.SUCCEEDED, reason
+    assert st.reached_goal
+
+
 def test_one_finger_touching_too_few_aborts_with_the_reason() -> None:
     plant = Plant(contact=(0.5, 9.0, 9.0))  # min_contact_fingers = 2
     outcome, st, reason = plant.until_done(plant.begin(2.0, 2.0))

@@ -36,6 +36,7 @@ from bricard_hand_msgs_py import commands as reasons
 from bricard_hand_msgs_py.commands import CommandRefusedError
 
 from .machine import (
+    RELEASED_OPEN,
     FingerMode,
     GraspController,
     GraspMachine,
@@ -242,6 +243,6 @@ def judge(
     else:
         if s is GraspState.RELEASING:
             return Outcome.RUNNING, st, ""
-        if s is GraspState.IDLE and st.reached_goal:
-            return Outcome.SUCCEEDED, st, m.reason
+        if s is GraspState.IDLE and (st.reached_goal or m.reason == RELEASED_OPEN):
+            return Outcome.SUCCEEDED, replace(st, reached_goal=True), m.reason
     return Outcome.ABORTED, replace(st, stalled=False), f"{s.value}: {m.reason}"

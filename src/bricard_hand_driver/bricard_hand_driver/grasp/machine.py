@@ -270,6 +270,12 @@ class FingerTrack:
     off_count: int = 0  # consecutive fresh samples without contact force while squeezing
 
 
+#: Why a release ends in idle when every finger reached its open angle (the verdict a
+#: gripper_cmd open goal succeeds on: a finger that springs back past the tolerance after it
+#: must not turn that into an abort).
+RELEASED_OPEN = "released: fingers open"
+
+
 @dataclass(frozen=True, slots=True)
 class GraspMachine:
     """The whole machine state (immutable; every step returns a new one)."""
@@ -1153,7 +1159,7 @@ def _releasing(machine: GraspMachine, now: float) -> Phase:
         track.present_a is not None and track.present_a <= params.open_tolerance_rad
         for track in machine.fingers
     ):
-        return _leave(machine, GraspState.IDLE, now, "released: fingers open")
+        return _leave(machine, GraspState.IDLE, now, RELEASED_OPEN)
     if now - machine.since > params.release_timeout_s:
         reason = f"release timeout after {params.release_timeout_s:g} s: fingers not fully open"
         return _leave(machine, GraspState.IDLE, now, reason)
