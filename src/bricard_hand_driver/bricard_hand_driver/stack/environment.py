@@ -31,9 +31,9 @@ def prepare_environment(root: Path | None = None, *, isolate: bool = True) -> in
     - ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: read only where the range is not ``LOCALHOST`` (a
       network test bed's hosts set their own), where it keeps Fast DDS off shared memory, whose
       segments a killed process leaves in /dev/shm (eProsima/Fast-DDS#5053).  The stacks do
-      not use UDP alone on one computer: the fault suite under load overflowed the loopback
-      sockets' receive buffers (1 763 datagrams dropped in one run, replies and diagnostics
-      seconds late, 6 scenarios failed), where shared memory keeps up;
+      not use UDP alone on one computer: under the fault suite on a loaded host the loopback
+      sockets' receive buffers overflow, and a dropped reliable sample waits for its resend
+      (CHANGELOG.md has the run);
     - ``RCUTILS_COLORIZED_OUTPUT=0`` (plain logs);
     - ``ROS_DOMAIN_ID``: one no other stack started from here holds (:func:`isolate_ros_domain`).
     """
