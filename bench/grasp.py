@@ -59,7 +59,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from bricard_hand_driver.driver_node import DRIVER_PARAMS
 from bricard_hand_driver.errors import ConfigurationError
@@ -327,12 +327,13 @@ class GraspSession:
                 )
         self.grasp_srv = self.node.create_client(Trigger, names.GRASP)
         self.release_srv = self.node.create_client(Trigger, names.RELEASE)
+        self.torque_srv = self.node.create_client(SetBool, names.TORQUE_ENABLE)
         self.param_srv = self.node.create_client(
             SetParameters, f"{names.GRASP_NODE}/set_parameters"
         )
         wait_for(lambda: self.state == "idle", 30, "grasp controller idle")
         wait_for(lambda: self.world()["stats"]["steps"] > 0, 10, "simulator world")
-        for client in (self.grasp_srv, self.release_srv, self.param_srv):
+        for client in (self.grasp_srv, self.release_srv, self.torque_srv, self.param_srv):
             if not client.wait_for_service(timeout_sec=10):
                 raise RuntimeError(f"service {client.srv_name} not available")
         # the board's period once the driver has set its rate (sensor_rate), not the boot one

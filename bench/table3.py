@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from grasp import END_STATES, ROOT, GraspSession, Trial, session
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from bricard_hand_driver.grasp import GraspParams
 from bricard_hand_driver.grasp.machine import CLOSED_END_STATES
@@ -117,13 +117,20 @@ def planar_verdict(trial: Trial) -> tuple[bool, str]:
 
 def protocol_trial(s: GraspSession, obj: str, mode: str, args: argparse.Namespace,
                    want_snapshot: bool) -> tuple[bool, str, dict[str, Any] | None]:
-    """One MuJoCo trial: place, grasp, the paper's lift-hold-move-lower, release."""
+    """One MuJoCo trial: set the palm, place, grasp, the paper's lift-hold-move-lower,
+    release.
+
+    The palm takes its mode before the object is placed, as the lockstep trial does (and as
+    a hand is reconfigured before it approaches): placed under the previous trial's palm, an
+    object the fingers stand around can block a palm that closes onto it, and its servos
+    then trip their overload protection.
+    """
     s.release()
-    s.control("object_place", name=obj)
     size = get_object(obj).size_m
+    s.settle_palm(GraspParams(object_size_m=size, palm_mode=mode).resolved_palm_mode())
+    s.control("object_place", name=obj)
     s.set_params(object_size=size, palm_mode=mode, target_force=args.target,
                  contact_threshold=0.3)
-    s.settle_palm(GraspParams(object_size_m=size, palm_mode=mode).resolved_palm_mode())
     n_states = len(s.states)
     reply = s._call(s.grasp_srv, Trigger.Request())  # noqa: SLF001 - the session's plumbing
     if not reply.success:
@@ -162,6 +169,25 @@ def protocol_trial(s: GraspSession, obj: str, mode: str, args: argparse.Namespac
         s.control("object_remove")
 
 
+def recover_tripped_servos(s: GraspSession) -> list[int]:
+    """Servos whose protection turned their torque off (an overload), turned back on.
+
+    The session runs every trial, so a servo left limp by one trial would spoil every later
+    one (a palm that no longer follows its mode).  An operator clears the trip with
+    ``torque_enable``; the bench does the same and says so.  Returns the ids recovered.
+    """
+    tripped = [st for st in s.control("servo_state") if not st["torque_enabled"]]
+    if not tripped:
+        return []
+    ids = [int(st["id"]) for st in tripped]
+    print(f"    servo(s) {ids} tripped (status {[st['status'] for st in tripped]}, torque off): "
+          "torque_enable true", flush=True)
+    reply = s._call(s.torque_srv, SetBool.Request(data=True))  # noqa: SLF001
+    if not reply.success:
+        raise RuntimeError(f"torque_enable refused: {reply.message}")
+    return ids
+
+
 def run_world(world: str, objects: list[str], modes: list[str],
               args: argparse.Namespace) -> tuple[dict[tuple[str, str], Cell], dict[str, Any]]:
     """Every cell in ``world``; returns the cells and the world's final stats."""
@@ -174,6 +200,7 @@ def run_world(world: str, objects: list[str], modes: list[str],
     sim_args = ("--physics", world)
     with session(f"bench-table3-{world}-", args.seed, sim_args=sim_args) as s:
         s.control("world_state", reset_stats=True)
+        trips = 0  # servos whose overload protection turned their torque off
         for name in objects:
             for mode in modes:
                 cell = cells.setdefault((name, mode), Cell())
@@ -183,6 +210,7 @@ def run_world(world: str, objects: list[str], modes: list[str],
                                                        want_snapshot=k == 0 and bool(args.out))
                         if snap is not None:
                             cell.snapshot = snap
+                        trips += len(recover_tripped_servos(s))
                     else:
                         trial = s.grasp(name, palm_mode=mode, target_n=args.target,
                                         hold_s=args.hold, sample_hold_hz=args.rate)
@@ -190,7 +218,7 @@ def run_world(world: str, objects: list[str], modes: list[str],
                     cell.results.append((ok, why))
                     print(f"  {name:<14} {mode:<6} #{k + 1} {'held' if ok else 'FAIL':<4}  {why}",
                           flush=True)
-        stats = s.world()["stats"]
+        stats = s.world()["stats"] | ({"servo_trips": trips} if world == "mujoco" else {})
     return cells, stats
 
 
