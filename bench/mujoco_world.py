@@ -86,9 +86,9 @@ def orange_at_defaults(s: Any, hold_s: float, window_s: float,
                        timeout_s: float) -> dict[str, Any]:
     """Grasp the orange with palm_mode auto and the size unknown, hold, run the protocol."""
     s.release()
-    s.control("object_place", name="orange")
-    s.set_params(object_size=0.0, palm_mode="auto")
     s.settle_palm(GraspParams(object_size_m=0.0, palm_mode="auto").resolved_palm_mode())
+    s.control("object_place", name="orange")  # after the palm: bench/table3.py says why
+    s.set_params(object_size=0.0, palm_mode="auto")
     n_states = len(s.states)
     t_request = time.monotonic()
     reply = s._call(s.grasp_srv, Trigger.Request())  # noqa: SLF001 - the session's plumbing

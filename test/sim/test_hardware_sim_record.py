@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,36 @@ def test_recorder_passes_the_forces_on_and_logs_them_with_the_world_time() -> No
     ]
     assert len(rec.command({"clear": True})) == 5
     assert rec.command({}) == []
+
+
+def test_a_query_while_another_thread_logs_reads_a_consistent_log() -> None:
+    """The MuJoCo world logs from its stepping thread while the loop thread answers
+    ``world_force_log``: without the recorder's lock the query raised "deque mutated during
+    iteration" (a bench/mujoco_world.py run died on it)."""
+    rec = ForceRecorder(None)
+    rec.world = _World()  # type: ignore[assignment]
+    for k in range(5_000):
+        rec.set_forces((0.001 * k, 0.0, 0.0))
+    done = threading.Event()
+
+    def log() -> None:
+        for k in range(20_000):
+            rec.set_forces((0.001 * k, 0.0, 0.0))
+        done.set()
+
+    writer = threading.Thread(target=log)
+    writer.start()
+    queries = 0
+    try:
+        while not done.is_set():
+            entries = rec.command({})
+            assert len(entries) >= 5_000
+            queries += 1
+            time.sleep(0.001)  # as the loop thread does between commands: the writer runs
+    finally:
+        writer.join()
+    assert queries > 0
+    assert len(rec.command({})) == 25_000
 
 
 def test_record_flag_registers_the_logs(tmp_path: Path) -> None:

@@ -55,17 +55,22 @@ class ForceRecorder:
     The world hands the fingertip forces on only when they change (by more than 1 mN), so
     the log is a step function: ``(time, f1, f2, f3)`` from that time until the next entry.
     ``time`` is the world's step time (``time.monotonic()`` of the simulator loop, the clock
-    of ``servo_goal_log`` and ``sensor_sent_log``).
+    of ``servo_goal_log`` and ``sensor_sent_log``).  The MuJoCo world logs from its stepping
+    thread while the loop thread answers ``world_force_log``: a lock keeps the query from
+    reading the deque while an entry is appended (which would raise "deque mutated during
+    iteration").
     """
 
     def __init__(self, sink: ForceSink | None, maxlen: int = 500_000) -> None:
         self.sink = sink
         self.world: HandWorld | None = None
         self.log: deque[tuple[float, float, float, float]] = deque(maxlen=maxlen)
+        self._lock = threading.Lock()
 
     def set_forces(self, forces: Sequence[float]) -> None:
         now = self.world.now if self.world is not None else 0.0
-        self.log.append((now, float(forces[0]), float(forces[1]), float(forces[2])))
+        with self._lock:
+            self.log.append((now, float(forces[0]), float(forces[1]), float(forces[2])))
         if self.sink is not None:
             self.sink.set_forces(forces)
 
@@ -73,13 +78,14 @@ class ForceRecorder:
         """``world_force_log``: entries with ``time >= since`` (oldest first); ``clear``."""
         since = float(cmd.get("since", float("-inf")))
         out = []
-        for entry in reversed(self.log):  # from the newest end: a short query stays short
-            if entry[0] < since:
-                break
-            out.append(list(entry))
+        with self._lock:
+            for entry in reversed(self.log):  # from the newest end: a short query stays short
+                if entry[0] < since:
+                    break
+                out.append(list(entry))
+            if cmd.get("clear"):
+                self.log.clear()
         out.reverse()
-        if cmd.get("clear"):
-            self.log.clear()
         return out
 
 
