@@ -49,23 +49,21 @@ def test_a_query_while_another_thread_logs_reads_a_consistent_log() -> None:
     done = threading.Event()
 
     def log() -> None:
-        for k in range(20_000):
+        for k in range(60_000):
             rec.set_forces((0.001 * k, 0.0, 0.0))
         done.set()
 
     writer = threading.Thread(target=log)
     writer.start()
-    queries = 0
     try:
-        while not done.is_set():
-            entries = rec.command({})
-            assert len(entries) >= 5_000
-            queries += 1
+        while True:  # at least one query, however the threads are scheduled
+            assert len(rec.command({})) >= 5_000
+            if done.is_set():
+                break
             time.sleep(0.001)  # as the loop thread does between commands: the writer runs
     finally:
         writer.join()
-    assert queries > 0
-    assert len(rec.command({})) == 25_000
+    assert len(rec.command({})) == 65_000
 
 
 def test_record_flag_registers_the_logs(tmp_path: Path) -> None:
