@@ -104,6 +104,13 @@ def test_closing_removes_every_namespace_and_what_runs_there() -> None:
     bed = NetBed(("a",), subnet="10.218.19.0/24").open()
     names = [bed.namespace("a"), bed.namespace("switch")]
     sleeper = subprocess.Popen(["ip", "netns", "exec", names[0], "sleep", "60"])  # noqa: S603
+    # Close only once the sleeper runs in the namespace: on a loaded host `ip netns exec`
+    # can take longer to get there than close() takes to list what runs there.
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and subprocess.run(  # noqa: S603
+            ["ip", "netns", "identify", str(sleeper.pid)], capture_output=True, text=True,
+            check=False).stdout.strip() != names[0]:
+        time.sleep(0.02)
     bed.close()
     assert not set(names) & set(bed_namespaces())
     assert sleeper.wait(timeout=10) != 0  # stopped by the bed, not finished
