@@ -2,8 +2,8 @@
 MuJoCo world (the paper's protocol) and, in the same run, in the planar world.
 
 The whole stack runs (``hardware_sim``, driver, kinematics node and grasp controller from
-install/, through :class:`grasp.GraspSession`), driven through the public interface: place
-the object, set ``palm_mode`` explicitly, grasp.
+install/, through :class:`grasp.GraspSession`), driven through the public interface: set
+the palm mode explicitly, place the object, grasp.
 
 - **MuJoCo** (``--physics mujoco``, 16 objects x 3 palm modes x ``--trials`` 3): the object
   rests on a support under the hand; once the fingers have closed (the grasp ended
