@@ -43,12 +43,14 @@ def inputs(
     errors: Sequence[int] = (0, 0, 0),
     age: float = 0.01,
     palm: float | None = None,
+    palm_errors: tuple[int, int, int] = (0, 0, 0),
 ) -> GraspInputs:
     fingers = tuple(
         FingerInput(forces[i], fresh, angles[i], loads[i], responding[i], errors[i])
         for i in range(3)
     )
-    return GraspInputs(fingers, age, palm_height_m=palm)  # type: ignore[arg-type]
+    return GraspInputs(fingers, age, palm_height_m=palm,  # type: ignore[arg-type]
+                       palm_error_bits=palm_errors)
 
 
 @dataclass
@@ -633,6 +635,42 @@ def test_servo_error_bits_fault(bits: int, name: str) -> None:
     run.play([Row(t + DT, inputs((2, 2, 2), angles, errors=(0, 0, bits)), GraspState.FAULT,
                   goals_are(*angles))])
     assert f"finger_3 servo error 0x{bits:02X} ({name})" in (run.commands[-1].reason or "")
+
+
+def test_a_tripped_palm_servo_faults_a_grasp_and_refuses_the_next_until_it_clears() -> None:
+    """An overload trip turns a palm servo's torque off: the palm no longer holds its shape."""
+    run = Run()
+    t, angles = to_holding(run)
+    tripped = inputs((2, 2, 2), angles, palm_errors=(0, 0x20, 0))
+    run.play([Row(t + DT, tripped, GraspState.FAULT, goals_are(*angles))])
+    reason = run.commands[-1].reason or ""
+    assert "palm_2 servo error 0x20 (overload)" in reason and "torque_enable" in reason
+    run.ctl.step(tripped, t + 2 * DT)
+    ok, msg = run.ctl.request_grasp(t + 3 * DT)
+    assert not ok and "fault persists" in msg and "palm_2" in msg
+    # the fingers still open: letting go of the object needs no palm
+    ok, msg = run.ctl.request_release(t + 3 * DT)
+    assert ok, msg
+    cmd = run.ctl.step(tripped, t + 4 * DT)
+    assert cmd.state == "releasing" and cmd.finger_goals == (0.0, 0.0, 0.0)
+    run.ctl.step(tripped, t + 5 * DT)
+    assert run.ctl.state is GraspState.RELEASING
+
+
+def test_a_grasp_asked_for_while_a_palm_servo_is_tripped_faults_before_the_palm_moves() -> None:
+    run = Run()
+    run.play([Row(0.0, inputs(palm_errors=(0x20, 0, 0)), GraspState.FAULT, "grasp")])
+    assert run.commands[-1].palm_mode is None
+    assert "palm_1 servo error" in (run.commands[-1].reason or "")
+    run.ctl.step(inputs(), DT)  # torque_enable cleared the trip
+    assert run.ctl.request_grasp(2 * DT)[0]
+
+
+def test_masked_palm_error_bits_do_not_fault() -> None:
+    run = Run(GraspController(P.with_changes(error_mask=0x20)))
+    t, angles = to_holding(run)
+    run.play([Row(t + DT, inputs((2, 2, 2), angles, palm_errors=(0x01, 0x01, 0x01)),
+                  GraspState.HOLDING)])
 
 
 def test_error_mask_ignores_masked_bits() -> None:

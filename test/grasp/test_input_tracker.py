@@ -119,14 +119,18 @@ def test_forget_drops_the_readings_but_not_the_error_bits() -> None:
     _cycle(tracker, 5.0, {0: 1.0, 1: 1.0, 2: 1.0})
     tracker.set_palm_height(0.07)
     tracker.set_error_bits(2, 0x20)
+    tracker.set_palm_error_bits(0, 0x20)
     tracker.forget()
     inputs = tracker.take_inputs(now=6.0)
     assert inputs.sensor_age_s == math.inf and inputs.link_age_s == math.inf
     assert inputs.palm_height_m is None
     assert all(f.angle_rad is None and not f.responding for f in inputs.fingers)
     assert [f.error_bits for f in inputs.fingers] == [0, 0, 0x20]
+    assert inputs.palm_error_bits == (0x20, 0, 0)
     tracker.forget(errors=True)  # a source that reports them with every cycle
-    assert [f.error_bits for f in tracker.take_inputs(now=6.0).fingers] == [0, 0, 0]
+    inputs = tracker.take_inputs(now=6.0)
+    assert [f.error_bits for f in inputs.fingers] == [0, 0, 0]
+    assert inputs.palm_error_bits == (0, 0, 0)
 
 
 def test_a_palm_height_that_is_not_finite_is_unknown() -> None:

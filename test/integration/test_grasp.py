@@ -18,7 +18,7 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.sim.objects import get_object
@@ -35,7 +35,9 @@ from bricard_hand_driver.stack import (
 from bricard_hand_msgs_py import names, qos
 
 TARGET = 2.0
+PALM_IDS = (1, 2, 3)
 FINGER_IDS = (4, 5, 6)
+OVERLOAD = 0x20
 
 
 @dataclass
@@ -104,6 +106,7 @@ def stack(request: pytest.FixtureRequest,
         s.release = node.create_client(Trigger, names.RELEASE)
         s.grasp_stop = node.create_client(Trigger, names.GRASP_STOP)
         s.hand_stop = node.create_client(Trigger, names.STOP)
+        s.torque = node.create_client(SetBool, names.TORQUE_ENABLE)
         s.param_client = node.create_client(
             SetParameters, f"{names.GRASP_NODE}/set_parameters"
         )
@@ -291,3 +294,33 @@ def test_hand_wide_stop_ends_the_grasp_and_no_finger_goal_follows(stack: Stack) 
     assert [g for g in goals if int(g[1]) in FINGER_IDS] == []
     assert not any(s["moving"] for s in stack.control("servo_state") if s["id"] in FINGER_IDS)
     wait_for(lambda: stack.state == "idle", 10, "grasp/state idle after the hand-wide stop")
+
+
+def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
+        stack: Stack) -> None:
+    """A palm servo held past its overload torque trips (torque off): the palm no longer
+    holds its shape, so a grasp faults and the next is refused with the remedy; once
+    ``torque_enable`` has cleared the trip, grasps run again."""
+    stack.open_hand()
+    stack.control("object_remove")
+    palm_1 = PALM_IDS[0]
+    stack.control("servo_external_torque", id=palm_1, nm=5.0)  # far past the stall torque
+    try:
+        wait_for(lambda: stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD, 10,
+                 "palm_1 tripping its overload protection")
+    finally:
+        stack.control("servo_external_torque", id=palm_1, nm=0.0)
+    assert not stack.control("servo_state", id=palm_1)[0]["torque_enabled"]
+    assert stack.call(stack.grasp).success  # its readings start with the grasp
+    stack.wait_state({"fault"}, 5)
+    reply = stack.call(stack.grasp)
+    assert not reply.success
+    assert "palm_1 servo error 0x20 (overload)" in reply.message, reply.message
+    assert "torque_enable" in reply.message, reply.message
+    reply = call_service(stack.torque, SetBool.Request(data=True), "torque_enable")
+    assert reply.success, reply.message
+    assert stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD == 0
+    # the bits clear with the next cycle (composed) or /diagnostics period (separate)
+    wait_for(lambda: stack.call(stack.grasp).success, 10, "a grasp accepted again")
+    stack.wait_state({"empty"}, 30)
+    stack.open_hand()

@@ -136,8 +136,11 @@ class GraspNode(Node):
         # diagnostic_updater names a status "<node's full name>: <task>": this hand's driver
         # only, never another hand's in the same domain
         driver = f"{self.get_namespace().rstrip('/')}/{own['driver_name']}"
-        self._servo_status = {f"{driver}: servo {n}": i
-                              for i, n in enumerate(names.FINGER_SERVOS)}
+        # status name -> (is a palm servo, index): the palm's error bits count too
+        self._servo_status = {f"{driver}: servo {n}": (n in names.PALM_SERVOS, i)
+                              for group in (names.FINGER_SERVOS, names.PALM_SERVOS)
+                              for i, n in enumerate(group)}
+        self._palm_index = {n: i for i, n in enumerate(names.PALM_SERVOS)}  # unprefixed
         self._sample_interval = 1.0 / float(own["sample_step_rate"])
         self._last_step = -math.inf
         self.params = self._to_grasp_params(values)  # the defaults/YAML must be valid
@@ -398,14 +401,19 @@ class GraspNode(Node):
             return
         fingers: dict[int, tuple[float, float]] = {}
         bits: dict[int, int] = {}
+        palm_bits: dict[int, int] = {}
         for servo in cycle.servos:
             i = self._finger_index.get(servo.name)
             if i is not None:
                 fingers[i] = (servo.position_rad, abs(servo.effort_nm) / self._stall_torque)
                 bits[i] = servo.error_bits
+            elif (p := self._palm_index.get(servo.name)) is not None:
+                palm_bits[p] = servo.error_bits
         with self._lock:
             for i, error in bits.items():
                 self.inputs.set_error_bits(i, error)
+            for p, error in palm_bits.items():
+                self.inputs.set_palm_error_bits(p, error)
             if cycle.servos:  # a cycle that read nothing says nothing about the fingers
                 self.inputs.add_joints(cycle.stamp_s, fingers, time.monotonic())
             if cycle.palm_height_m is not None:
@@ -429,13 +437,18 @@ class GraspNode(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            i = self._servo_status.get(status.name)
-            if i is None:
+            servo = self._servo_status.get(status.name)
+            if servo is None:
                 continue
+            palm, i = servo
             for kv in status.values:
                 if kv.key == "error_byte":
                     with contextlib.suppress(ValueError), self._lock:
-                        self.inputs.set_error_bits(i, int(kv.value, 16))
+                        bits = int(kv.value, 16)
+                        if palm:
+                            self.inputs.set_palm_error_bits(i, bits)
+                        else:
+                            self.inputs.set_error_bits(i, bits)
 
     # -- the machine ---------------------------------------------------------------------------
     def _on_timer(self) -> None:

@@ -40,6 +40,7 @@ from .machine import FingerInput, GraspInputs
 JOINTS_SLACK_S = 0.25
 
 N_FINGERS = 3
+N_PALM_SERVOS = 3
 
 
 def age(reference: float, stamp: float) -> float:
@@ -56,6 +57,7 @@ class InputTracker:
         # The servos' status bytes come from a slower source (diagnostics) than the readings
         # and are not forgotten with them: a standing error must not wait for its next report.
         self.error_bits = [0] * N_FINGERS
+        self.palm_error_bits = [0] * N_PALM_SERVOS
         self.forget()
 
     def forget(self, errors: bool = False) -> None:
@@ -66,6 +68,7 @@ class InputTracker:
         """
         if errors:
             self.error_bits = [0] * N_FINGERS
+            self.palm_error_bits = [0] * N_PALM_SERVOS
         n = N_FINGERS
         self.force = [math.nan] * n
         self.force_new = [False] * n
@@ -141,6 +144,10 @@ class InputTracker:
         """A finger servo's status error byte."""
         self.error_bits[finger] = bits
 
+    def set_palm_error_bits(self, servo: int, bits: int) -> None:
+        """A palm servo's status error byte (``servo`` 0..2: palm_1..palm_3)."""
+        self.palm_error_bits[servo] = bits
+
     # -- the step --------------------------------------------------------------------------
     def take_inputs(self, now: float) -> GraspInputs:
         """The machine's inputs for a step at ``now``; the readings stop counting as fresh."""
@@ -168,4 +175,5 @@ class InputTracker:
             sensor_age_s=age(reference, max(self.stamp_force)),
             link_age_s=now - self.arrival,
             palm_height_m=self.palm_height,
+            palm_error_bits=tuple(self.palm_error_bits),  # type: ignore[arg-type]
         )

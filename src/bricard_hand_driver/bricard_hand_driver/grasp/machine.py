@@ -101,6 +101,7 @@ ERROR_BIT_NAMES = {
     0x08: "over-current",
     0x20: "overload",
 }
+OVERLOAD_BIT = 0x20
 
 
 class GraspState(StrEnum):
@@ -213,10 +214,16 @@ class GraspInputs:
     #: The measured palm height (palm/state L3) [m]; None when unknown (preshaping then
     #: waits ``palm_settle_s`` only).
     palm_height_m: float | None = None
+    #: The three palm servos' status bytes: a palm servo that tripped (overload turns its
+    #: torque off) no longer holds the palm's shape, so its error is a fault like a finger's.
+    palm_error_bits: tuple[int, int, int] = (0, 0, 0)
 
     def __post_init__(self) -> None:
         if len(self.fingers) != 3:
             raise ValueError(f"GraspInputs needs three fingers, got {len(self.fingers)}")
+        if len(self.palm_error_bits) != 3:
+            raise ValueError(
+                f"GraspInputs needs three palm error bytes, got {len(self.palm_error_bits)}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -329,6 +336,15 @@ def _bits(bits: int) -> str:
     if other:
         names.append(f"bits 0x{other:02X}")
     return ", ".join(names)
+
+
+def _servo_error(servo: str, bits: int) -> str:
+    """The fault reason for a servo's error bits; an overload says how to clear it."""
+    reason = f"{servo} servo error 0x{bits:02X} ({_bits(bits)})"
+    if bits & OVERLOAD_BIT:
+        reason += ("; an overload trip turns its torque off: free it, then call "
+                   "torque_enable")
+    return reason
 
 
 _NO_GOALS: tuple[None, None, None] = (None, None, None)
@@ -551,18 +567,22 @@ def _palm_settled(machine: GraspMachine, now: float) -> bool:
 
 
 def _fault_reason(
-    machine: GraspMachine, inputs: GraspInputs, now: float, sensor: bool
+    machine: GraspMachine, inputs: GraspInputs, now: float, grasping: bool
 ) -> str | None:
     """What is wrong with the hand's readings now (an error or a timeout), or None."""
-    found = _fault(machine, inputs, now, sensor)
+    found = _fault(machine, inputs, now, grasping)
     return None if found is None else found[0]
 
 
 def _fault(
-    machine: GraspMachine, inputs: GraspInputs, now: float, sensor: bool
+    machine: GraspMachine, inputs: GraspInputs, now: float, grasping: bool
 ) -> tuple[str, bool] | None:
     """``(reason, timed_out)`` for what is wrong with the readings now, or None: an error
-    (a servo's error bits, a force that is not a number) or a stream silent too long."""
+    (a servo's error bits, a force that is not a number) or a stream silent too long.
+
+    ``grasping``: what only a grasp needs counts too, the palm servos (a tripped one no
+    longer holds the palm's shape) and the fingertip sensor; opening the fingers needs
+    neither, so neither stops a release."""
     params = machine.params
     # While preshaping or releasing, a stream not seen at all yet (a node just started, its
     # subscriptions still being matched, or a controller taking readings again after sleeping,
@@ -573,7 +593,7 @@ def _fault(
     for i, (track, reading) in enumerate(zip(machine.fingers, inputs.fingers, strict=True)):
         bits = int(reading.error_bits) & params.error_mask
         if bits:
-            return f"finger_{i + 1} servo error 0x{bits:02X} ({_bits(bits)})", False
+            return _servo_error(f"finger_{i + 1}", bits), False
         if waiting and track.present_a is None:
             continue
         if track.last_seen is not None and now - track.last_seen > params.servo_timeout_s:
@@ -587,7 +607,13 @@ def _fault(
             f"no readings from the driver for {1000 * link:.0f} ms "
             f"(limit {1000 * params.link_timeout_s:.0f} ms)"
         ), True
-    if sensor and not (waiting and inputs.sensor_age_s == math.inf):
+    if not grasping:
+        return None
+    for i, palm_bits in enumerate(inputs.palm_error_bits):
+        bits = int(palm_bits) & params.error_mask
+        if bits:
+            return _servo_error(f"palm_{i + 1}", bits), False
+    if not (waiting and inputs.sensor_age_s == math.inf):
         age = inputs.sensor_age_s
         if not _finite(age) or age > params.sensor_timeout_s:
             return (
@@ -1197,7 +1223,7 @@ def step(
     palm: str | None = None
     announce = machine.pending_entry
     if machine.state in ACTIVE_STATES:
-        found = _fault(machine, inputs, now, sensor=machine.state is not GraspState.RELEASING)
+        found = _fault(machine, inputs, now, grasping=machine.state is not GraspState.RELEASING)
         fault = None if found is None else found[0]
         if found is not None and found[1]:
             # A timeout is a fault once a later step, TIMEOUT_CONFIRM_S on, still sees it.
@@ -1213,16 +1239,16 @@ def step(
         elif machine.timeout_seen_at is not None:
             machine = replace(machine, timeout_seen_at=None)
         if fault is not None:
-            in_servos = _fault_reason(machine, inputs, now, sensor=False) is not None
+            in_servos = _fault_reason(machine, inputs, now, grasping=False) is not None
             machine, goals, palm = _go(machine, GraspState.FAULT, now, fault)
             machine = replace(
                 machine, fault_active=True, fault_detail=fault, fault_in_servos=in_servos
             )
             return machine, _commands(machine, goals, palm, True)
     elif machine.state is GraspState.FAULT:
-        detail = _fault_reason(machine, inputs, now, sensor=True)
+        detail = _fault_reason(machine, inputs, now, grasping=True)
         in_servos = (
-            detail is not None and _fault_reason(machine, inputs, now, sensor=False) is not None
+            detail is not None and _fault_reason(machine, inputs, now, grasping=False) is not None
         )
         machine = replace(
             machine,
