@@ -10,6 +10,7 @@ pytest.importorskip("mujoco")
 from bricard_hand_driver.grasp import GraspParams  # noqa: E402
 from bricard_hand_driver.grasp.machine import CLOSED_END_STATES  # noqa: E402
 from bricard_hand_driver.sim.lockstep import (  # noqa: E402
+    LockstepHand,
     SimStackConfig,
     TrialResult,
     run_trial,
@@ -23,6 +24,21 @@ def test_the_configuration_is_the_simulated_stacks() -> None:
     assert config.palm_presets_m == {"closed": 0.110, "half": 0.070, "open": 0.030}
     params = GraspParams.from_ros_parameters(config.grasp)
     assert params.target_force_n == 2.0 and params.palm_mode == "auto"
+
+
+def test_the_pads_are_read_through_the_fsr_model_and_the_drivers_calibration() -> None:
+    """As through the stack: nothing below the RP-C7.6-ST's turn-on force, then newtons
+    within the ADC's resolution."""
+    config = SimStackConfig.load()
+    hand = LockstepHand(GraspParams.from_ros_parameters(config.grasp), config)
+    light, firm, hard = 0.15, 0.5, 3.0
+    readings = [hand.readings.read(0.005 * k, (light, firm, hard)) for k in range(40)]
+    assert all(r[0] < 0.01 for r in readings)  # below trigger_n: the film is open
+    mean_firm = sum(r[1] for r in readings) / len(readings)
+    mean_hard = sum(r[2] for r in readings) / len(readings)
+    assert mean_firm == pytest.approx(firm, rel=0.05)
+    assert mean_hard == pytest.approx(hard, rel=0.05)
+    assert len({r[2] for r in readings}) > 1  # the ADC's noise reaches the controller
 
 
 def test_a_trial_is_the_same_on_every_run() -> None:

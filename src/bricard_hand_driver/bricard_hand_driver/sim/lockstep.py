@@ -10,10 +10,15 @@ serial links, the nodes and the host's timing on top of it.
 
 What stands in for the stack's wiring, and how it differs:
 - the driver's bus cycle: every cycle (``cycle_rate``, 200 Hz) the controller gets
-  each finger servo's present angle and load, and the pad forces of the cycle before (one
-  cycle late, as a sample that crossed the sensor link) with ``noise_n`` of Gaussian noise;
-  the board's FSR curve and the driver's calibration, which map newtons back to newtons, are
-  left out;
+  each finger servo's present angle, load and status byte, the palm servos' status bytes,
+  and the pad forces of the cycle before (one cycle late, as a sample that crossed the
+  sensor link);
+- the sensor board and the driver's calibration: those pad forces go through the board's
+  RP-C7.6-ST model (:class:`~..sensor.fsr_model.FsrModel`: its dead band below
+  ``trigger_n``, hysteresis, ADC noise and quantisation) to ADC codes, and back to newtons
+  through the driver's :class:`~..sensor.calibration.Calibrator` with the calibration of
+  ``config/sim.yaml``, one conversion per cycle; the board's frame rate, the link's framing
+  and the tare (a zero of about 0.2 mN with the fingers open) are left out;
 - the kinematics node: a palm mode becomes the three palm servo goals through its own
   ``PalmWorkspace`` (its presets, margin and inverse solution);
 - finger goals are clamped to the driver's servo limits, as the driver clamps them.
@@ -25,12 +30,12 @@ directory, as for the stacks).
 from __future__ import annotations
 
 import math
-import random
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from bricard_hand_kinematics import PalmTransmission
@@ -41,6 +46,8 @@ from ..feetech.control_table import STS
 from ..feetech.units import rad_to_ticks, ticks_to_rad
 from ..grasp import FingerInput, GraspController, GraspInputs, GraspParams
 from ..grasp.machine import CLOSED_END_STATES
+from ..sensor.calibration import CalibrationConfig, Calibrator
+from ..sensor.fsr_model import DEFAULT_FINGERTIPS, Divider, FsrModel
 from ..stack.processes import workspace_root
 from .mujoco_world import MujocoWorld, ProtocolSpec
 from .objects import get_object
@@ -57,13 +64,15 @@ PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the obje
 @dataclass(frozen=True)
 class SimStackConfig:
     """What the lockstep takes from ``config/sim.yaml``: the grasp node's parameters, the
-    driver's cycle rate and finger servo limits, the kinematics node's presets and margin."""
+    driver's cycle rate, finger servo limits and fingertip calibration, the kinematics node's
+    presets and margin."""
 
     grasp: dict[str, Any]
     cycle_s: float
     finger_limits_rad: tuple[tuple[float, float], ...]
     palm_presets_m: dict[str, float]
     workspace_margin_m: float
+    calibration: CalibrationConfig
 
     @classmethod
     def load(cls, path: Path | None = None) -> SimStackConfig:
@@ -79,7 +88,8 @@ class SimStackConfig:
         kinematics = doc["/**/kinematics"]["ros__parameters"]
         return cls(grasp, 1.0 / float(driver["cycle_rate"]), limits,
                    {k: float(v) for k, v in kinematics["presets"].items()},
-                   float(kinematics["workspace_margin"]))
+                   float(kinematics["workspace_margin"]),
+                   CalibrationConfig.from_parameters({"sensor": driver["sensor"]}))
 
 
 @dataclass
@@ -114,7 +124,7 @@ class TrialResult:
 
 
 class _PadForces:
-    """Stands in for the sensor board: keeps the pad forces the world hands it."""
+    """Stands in for the sensor board's input: keeps the pad forces the world hands it."""
 
     def __init__(self) -> None:
         self.forces: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -123,11 +133,26 @@ class _PadForces:
         self.forces = tuple(float(f) for f in forces)
 
 
+class _FingertipReadings:
+    """Pad forces [N] as the driver reads them: the board's FSR model per fingertip (seeded
+    as the simulated board seeds its own), then the driver's calibration."""
+
+    def __init__(self, calibration: CalibrationConfig, seed: int) -> None:
+        seeds = np.random.SeedSequence(seed).spawn(len(DEFAULT_FINGERTIPS))
+        divider = Divider()
+        self.models = [FsrModel(params, divider, np.random.default_rng(s))
+                       for params, s in zip(DEFAULT_FINGERTIPS, seeds, strict=True)]
+        self.calibrator = Calibrator(calibration)
+
+    def read(self, t_s: float, forces: Sequence[float]) -> tuple[float, ...]:
+        codes = [model.adc(f) for model, f in zip(self.models, forces, strict=True)]
+        return self.calibrator.process(t_s, codes).forces_n
+
+
 class LockstepHand:
     """Servos, world and grasp controller on one simulated clock."""
 
-    def __init__(self, params: GraspParams, config: SimStackConfig, *, seed: int = 1,
-                 noise_n: float = 0.02) -> None:
+    def __init__(self, params: GraspParams, config: SimStackConfig, *, seed: int = 1) -> None:
         self.bus = SimulatedServoBus(PtyLink(Path("/nonexistent/servo"), 1_000_000))
         for servo in self.bus.servo_list:
             servo.set_register(STS.TORQUE_ENABLE.address, 1)
@@ -139,8 +164,7 @@ class LockstepHand:
         self.params = params
         self.config = config
         self.controller = GraspController(params)
-        self.rng = random.Random(seed)
-        self.noise_n = noise_n
+        self.readings = _FingertipReadings(config.calibration, seed)
         self.t = 0.0
         self._last_forces = (0.0, 0.0, 0.0)
         self.states: list[tuple[float, str]] = []
@@ -164,16 +188,19 @@ class LockstepHand:
             self._cycle()
 
     def _cycle(self) -> None:
+        forces = self.readings.read(self.t, self._last_forces)
         fingers = []
         for i, sid in enumerate(FINGER_IDS):
             servo = self.bus.servo(sid)
             stall = servo.model.stall_torque_nm
             load = servo.motor_torque_nm / stall if stall else 0.0
-            force = max(0.0, self._last_forces[i] + self.rng.gauss(0.0, self.noise_n))
-            fingers.append(FingerInput(force, True, ticks_to_rad(servo.present_position), load))
+            fingers.append(FingerInput(forces[i], True, ticks_to_rad(servo.present_position),
+                                       load, error_bits=servo.status_byte))
         self._last_forces = self.pads.forces
+        palm_bits = tuple(self.bus.servo(sid).status_byte for sid in PALM_IDS)
         inputs = GraspInputs(tuple(fingers), self.config.cycle_s,  # type: ignore[arg-type]
-                             palm_height_m=self.world.palm_shape()[2])
+                             palm_height_m=self.world.palm_shape()[2],
+                             palm_error_bits=palm_bits)  # type: ignore[arg-type]
         cmd = self.controller.step(inputs, self.t)
         for sid, goal, (low, high) in zip(FINGER_IDS, cmd.finger_goals,
                                           self.config.finger_limits_rad, strict=True):
