@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
@@ -311,6 +312,19 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
     finally:
         stack.control("servo_external_torque", id=palm_1, nm=0.0)
     assert not stack.control("servo_state", id=palm_1)[0]["torque_enabled"]
+    # /diagnostics says so on the servo, with the remedy
+    driver_status = f"{names.DEFAULT_NAMESPACE}/{names.DRIVER_NODE}: servo palm_1"
+    seen: list[str] = []
+    diagnostics = stack.node.create_subscription(
+        DiagnosticArray, names.DIAGNOSTICS,
+        lambda m: seen.extend(s.message for s in m.status
+                              if s.name == driver_status and s.level == DiagnosticStatus.ERROR),
+        qos.DIAGNOSTICS)
+    try:
+        wait_for(lambda: any("overload" in m and "torque_enable" in m for m in seen), 10,
+                 f"{driver_status} ERROR with overload and its remedy (seen {seen[-1:]})")
+    finally:
+        stack.node.destroy_subscription(diagnostics)
     assert stack.call(stack.grasp).success  # its readings start with the grasp
     stack.wait_state({"fault"}, 5)
     reply = stack.call(stack.grasp)

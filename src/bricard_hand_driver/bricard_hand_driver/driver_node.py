@@ -75,7 +75,7 @@ from .controller_interface import (
     ServoReading,
 )
 from .errors import HandError
-from .feetech.control_table import STS3215, error_names
+from .feetech.control_table import STS3215, ErrorBit, error_names
 from .hand_config import GoalRejectedError, HandConfig
 from .hand_io import HandIO, HandIOSettings
 from .palm_state import PalmEstimator
@@ -669,7 +669,11 @@ class DriverNode(LifecycleNode):
             if name in self.io.stats.lost_servos:
                 stat.summary(ERROR, "feedback lost: holding")
             elif reading.error:
-                stat.summary(ERROR, "servo error: " + ", ".join(error_names(reading.error)))
+                message = "servo error: " + ", ".join(error_names(reading.error))
+                if reading.error & ErrorBit.OVERLOAD:
+                    message += ("; an overload trip turns its torque off: free the servo, "
+                                "then call torque_enable")
+                stat.summary(ERROR, message)
             elif not reading.fresh:
                 stat.summary(WARN, "missed the last read")
             else:
