@@ -18,7 +18,7 @@ What stands in for the stack's wiring, and how it differs:
   ``trigger_n``, hysteresis, ADC noise and quantisation) to ADC codes, and back to newtons
   through the driver's :class:`~..sensor.calibration.Calibrator` with the calibration of
   ``config/sim.yaml``, one conversion per cycle; the board's frame rate, the link's framing
-  and the tare (a zero of about 0.2 mN with the fingers open) are left out;
+  and the tare (a zero under 1 mN with the fingers open) are left out;
 - the kinematics node: a palm mode becomes the three palm servo goals through its own
   ``PalmWorkspace`` (its presets, margin and inverse solution);
 - finger goals are clamped to the driver's servo limits, as the driver clamps them.
