@@ -26,7 +26,7 @@ from bricard_hand_driver.grasp import (
     GraspState,
     Reply,
 )
-from bricard_hand_driver.grasp.machine import TIMEOUT_CONFIRM_S
+from bricard_hand_driver.grasp.machine import TIMEOUT_CONFIRM_S, FingerMode
 from bricard_hand_msgs_py import commands as reasons
 
 P = GraspParams()  # defaults: open 0.0, closed 2.6 rad, target 2 N, contact 0.3 N x 3 samples
@@ -356,6 +356,57 @@ def test_slip_resqueezes_with_a_higher_target_then_holds() -> None:
     assert run.state is GraspState.HOLDING
     assert abs(forces[0] - target) <= 0.1 * target
     assert run.ctl.machine.resqueezes == 1
+
+
+def search_after_a_strike(run: Run, seconds: float,
+                          found_at: float = math.inf) -> tuple[float, float, list[float]]:
+    """Script: contact at 0.5 rad on a strike, whose force then falls into the sensors' dead
+    band (reads 0) while the fingers follow their goals; the force comes back (1 N) once a
+    finger has closed to ``found_at``.  Returns when squeezing began, the time at the end and
+    the fingers' angles."""
+    t = to_closing(run)
+    start, angles = close_on_object(run, (0.5, 0.5, 0.5), t)
+    assert run.state is GraspState.SQUEEZING
+    t, end = start, start + seconds
+    while t < end and run.state is GraspState.SQUEEZING:
+        t += DT
+        forces = [1.0 if a >= found_at else 0.0 for a in angles]
+        cmd = run.ctl.step(inputs(forces, angles), t)
+        run.commands.append(cmd)
+        for i, g in enumerate(cmd.finger_goals):
+            if g is not None:
+                angles[i] = g
+    return start, t, angles
+
+
+def test_a_strike_whose_force_fades_is_searched_for_not_lost() -> None:
+    """The first squeeze: the fingers close again on the touch speed past lost_time_s, and
+    squeeze once the force is back."""
+    run = Run()
+    found_at = 0.5 + 0.5 * P.touch_speed_rad_s  # half a second of searching
+    _, _, angles = search_after_a_strike(run, 0.4)
+    assert run.state is GraspState.SQUEEZING  # 0.4 s without force: well past lost_time_s
+    assert all(f.mode is FingerMode.APPROACH for f in run.ctl.machine.fingers)
+    assert all(a > 0.5 + 0.02 for a in angles)  # closing again, from the contact
+    run = Run()
+    search_after_a_strike(run, 0.8, found_at=found_at)
+    assert run.state is GraspState.SQUEEZING
+    assert all(f.mode is FingerMode.SQUEEZE for f in run.ctl.machine.fingers)
+
+
+def test_a_strike_with_nothing_behind_it_is_lost_at_the_ceiling_or_the_squeeze_timeout() -> None:
+    run = Run()
+    start, t, angles = search_after_a_strike(run, P.squeeze_timeout_s + 1.0)
+    assert run.state is GraspState.LOST
+    assert t - start == pytest.approx(P.squeeze_timeout_s, abs=0.05)
+    assert "object lost while squeezing" in (run.commands[-1].reason or "")
+    assert max(angles) <= 0.5 + P.max_squeeze_advance_rad + 1e-9
+    assert "holding" not in [c.state for c in run.commands]  # never held at no force
+    # with a short advance the ceiling ends the search before the timeout
+    run = Run(GraspController(P.with_changes(max_squeeze_advance_rad=0.05)))
+    start, t, _ = search_after_a_strike(run, P.squeeze_timeout_s + 1.0)
+    assert run.state is GraspState.LOST
+    assert t - start < 0.05 / P.touch_speed_rad_s + 2 * P.settle_time_s < P.squeeze_timeout_s
 
 
 def test_slip_bounded_by_the_advance_ceiling_then_lost() -> None:

@@ -10,11 +10,14 @@ pytest.importorskip("mujoco")
 from bricard_hand_driver.grasp import GraspParams  # noqa: E402
 from bricard_hand_driver.grasp.machine import CLOSED_END_STATES  # noqa: E402
 from bricard_hand_driver.sim.lockstep import (  # noqa: E402
+    BUS_TICK_S,
+    GRASP_NODE_DEFAULTS,
     LockstepHand,
     SimStackConfig,
     TrialResult,
     run_trial,
 )
+from bricard_hand_driver.sim.objects import get_object  # noqa: E402
 
 
 def test_the_configuration_is_the_simulated_stacks() -> None:
@@ -24,6 +27,41 @@ def test_the_configuration_is_the_simulated_stacks() -> None:
     assert config.palm_presets_m == {"closed": 0.110, "half": 0.070, "open": 0.030}
     params = GraspParams.from_ros_parameters(config.grasp)
     assert params.target_force_n == 2.0 and params.palm_mode == "auto"
+
+
+def test_the_step_rates_are_the_grasp_nodes() -> None:
+    pytest.importorskip("rclpy")
+    from bricard_hand_driver.grasp_node import NODE_PARAMS
+
+    defaults = {p.name: p.default for p in NODE_PARAMS}
+    assert {k: defaults[k] for k in GRASP_NODE_DEFAULTS} == GRASP_NODE_DEFAULTS
+    config = SimStackConfig.load()
+    assert config.sample_step_s == pytest.approx(1 / 200.0)
+    assert config.timer_step_s == pytest.approx(1 / 100.0)
+
+
+def test_the_controller_steps_as_the_grasp_node_steps_it() -> None:
+    """On board samples at most every 5 ms, at once on a threshold crossing, not at all
+    while dormant; the clock counts whole ticks."""
+    config = SimStackConfig.load()
+    hand = LockstepHand(GraspParams.from_ros_parameters(config.grasp), config)
+    steps: list[int] = []
+    step = hand._step
+
+    def counted() -> None:
+        steps.append(hand.tick)
+        step()
+
+    hand._step = counted  # type: ignore[method-assign]
+    hand.advance(0.5)
+    assert steps == [] and hand.state == "idle"  # dormant: no readings, no steps
+    assert hand.t == 500 * BUS_TICK_S
+    hand.world.place_object(get_object("cylinder"))
+    assert hand.request_grasp()[0]
+    hand.run_until(lambda: hand.state == "squeezing", 10.0)
+    gaps = [b - a for a, b in zip(steps, steps[1:], strict=False)]
+    assert min(gaps) >= 1 and max(gaps) <= 5  # 200 Hz on samples (the timer never needed)
+    assert any(g < 5 for g in gaps)  # a crossing stepped at once
 
 
 def test_the_pads_are_read_through_the_fsr_model_and_the_drivers_calibration() -> None:

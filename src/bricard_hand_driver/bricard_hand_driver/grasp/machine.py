@@ -1091,6 +1091,16 @@ def _squeezing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float
         tracks[i] = track
     machine = _set_fingers(machine, tracks)
     machine, lost = _lost_check(machine, now)
+    timed_out = now - machine.since > params.squeeze_timeout_s
+    if lost and machine.resqueezes == 0 and not timed_out and any(
+        track.mode is FingerMode.APPROACH for track in machine.fingers
+    ):
+        # The first squeeze follows a touch that may have been the fingertips' impact: its
+        # force can fall into the sensors' dead band with the object still between the
+        # fingers.  So it is lost only once the fingers looking for it again have closed to
+        # their advance ceiling (or the squeeze timed out) and found nothing.  A slip's
+        # re-squeeze (the object was held) is lost on lost_time_s alone.
+        lost = False
     if lost:
         reason = f"object lost while squeezing (forces {_forces(machine)} N)"
         return _leave(machine, GraspState.LOST, now, reason, goals=goals)
@@ -1102,7 +1112,7 @@ def _squeezing(machine: GraspMachine, inputs: GraspInputs, now: float, dt: float
         note = f"; finger(s) {ceil} at their ceiling" if ceil else ""
         reason = f"holding at {_forces(machine)} N (target {machine.target_n:.2f} N){note}"
         return _leave(machine, GraspState.HOLDING, now, reason, goals=goals)
-    if now - machine.since > params.squeeze_timeout_s:
+    if timed_out:
         entered = _go(
             machine,
             GraspState.HOLDING,

@@ -9,19 +9,26 @@ controller's, not the scheduler's: the stack's own runs (``bench/table3.py``) ad
 serial links, the nodes and the host's timing on top of it.
 
 What stands in for the stack's wiring, and how it differs:
-- the driver's bus cycle: every cycle (``cycle_rate``, 200 Hz) the controller gets
-  each finger servo's present angle, load and status byte, the palm servos' status bytes,
-  and the pad forces of the cycle before (one cycle late, as a sample that crossed the
-  sensor link);
-- the sensor board and the driver's calibration: those pad forces go through the board's
-  RP-C7.6-ST model (:class:`~..sensor.fsr_model.FsrModel`: its dead band below
-  ``trigger_n``, hysteresis, ADC noise and quantisation) to ADC codes, and back to newtons
-  through the driver's :class:`~..sensor.calibration.Calibrator` with the calibration of
-  ``config/sim.yaml``, one conversion per cycle; the board's frame rate, the link's framing
-  and the tare (a zero under 1 mN with the fingers open) are left out;
+- the sensor board: every millisecond (the driver's ``sensor_rate``, 1 kHz) a board sample of
+  the pad forces of the millisecond before, through the board's RP-C7.6-ST model
+  (:class:`~..sensor.fsr_model.FsrModel`: its dead band below ``trigger_n``, hysteresis, ADC
+  noise and quantisation) to ADC codes, and back to newtons through the driver's
+  :class:`~..sensor.calibration.Calibrator` with the calibration of ``config/sim.yaml``; the
+  link's framing and the tare (a zero under 1 mN with the fingers open) are left out;
+- the driver's bus cycle: every cycle (``cycle_rate``, 200 Hz) each finger servo's present
+  angle, load and status byte, the palm servos' status bytes and the palm height;
+- the grasp node: both reach the controller through the node's own
+  :class:`~..grasp.input_tracker.InputTracker`, and the controller steps as the node steps
+  it: on a board sample once every fingertip has a new one, at most at ``sample_step_rate``,
+  and at once on a force crossing the contact threshold; on its timer (``step_rate``) when no
+  sample stepped it for a timer period; only while a grasp or a release runs (not in the
+  dormant states); a finger goal goes out only when its servo step changes;
 - the kinematics node: a palm mode becomes the three palm servo goals through its own
   ``PalmWorkspace`` (its presets, margin and inverse solution);
 - finger goals are clamped to the driver's servo limits, as the driver clamps them.
+
+The clock is a count of 1 ms bus ticks (``t = n * BUS_TICK_S``), and every schedule above
+counts ticks, so a period does not drift with the rounding of a sum.
 
 The configuration is the workspace's ``config/sim.yaml`` (``BRICARD_WS`` or the current
 directory, as for the stacks).
@@ -44,8 +51,9 @@ from bricard_hand_kinematics.workspace import PalmWorkspace
 
 from ..feetech.control_table import STS
 from ..feetech.units import rad_to_ticks, ticks_to_rad
-from ..grasp import FingerInput, GraspController, GraspInputs, GraspParams
-from ..grasp.machine import CLOSED_END_STATES
+from ..grasp import GraspController, GraspParams
+from ..grasp.input_tracker import InputTracker
+from ..grasp.machine import ACTIVE_STATES, CLOSED_END_STATES, DORMANT_STATES
 from ..sensor.calibration import CalibrationConfig, Calibrator
 from ..sensor.fsr_model import DEFAULT_FINGERTIPS, Divider, FsrModel
 from ..stack.processes import workspace_root
@@ -59,6 +67,9 @@ FINGER_IDS = (4, 5, 6)
 PALM_IDS = (1, 2, 3)
 END_STATES = ("holding", "empty", "lost", "fault", "idle")
 PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the object is placed
+#: The grasp node's own step rates [Hz] (its parameters' defaults; ``config/sim.yaml`` may set
+#: them): on fingertip samples at most, and on its timer without samples.
+GRASP_NODE_DEFAULTS = {"sample_step_rate": 200.0, "step_rate": 100.0}
 
 
 @dataclass(frozen=True)
@@ -69,6 +80,8 @@ class SimStackConfig:
 
     grasp: dict[str, Any]
     cycle_s: float
+    sample_step_s: float
+    timer_step_s: float
     finger_limits_rad: tuple[tuple[float, float], ...]
     palm_presets_m: dict[str, float]
     workspace_margin_m: float
@@ -86,7 +99,10 @@ class SimStackConfig:
                         float(servos["max_angle"][servos["ids"].index(sid)]))
                        for sid in FINGER_IDS)
         kinematics = doc["/**/kinematics"]["ros__parameters"]
-        return cls(grasp, 1.0 / float(driver["cycle_rate"]), limits,
+        node = GRASP_NODE_DEFAULTS | {k: grasp.pop(k) for k in GRASP_NODE_DEFAULTS
+                                      if k in grasp}
+        return cls(grasp, 1.0 / float(driver["cycle_rate"]),
+                   1.0 / float(node["sample_step_rate"]), 1.0 / float(node["step_rate"]), limits,
                    {k: float(v) for k, v in kinematics["presets"].items()},
                    float(kinematics["workspace_margin"]),
                    CalibrationConfig.from_parameters({"sensor": driver["sensor"]}))
@@ -149,6 +165,10 @@ class _FingertipReadings:
         return self.calibrator.process(t_s, codes).forces_n
 
 
+def _ticks(seconds: float) -> int:
+    return max(1, round(seconds / BUS_TICK_S))
+
+
 class LockstepHand:
     """Servos, world and grasp controller on one simulated clock."""
 
@@ -165,53 +185,102 @@ class LockstepHand:
         self.config = config
         self.controller = GraspController(params)
         self.readings = _FingertipReadings(config.calibration, seed)
-        self.t = 0.0
-        self._last_forces = (0.0, 0.0, 0.0)
+        self.inputs = InputTracker()
+        self.tick = 0
+        self._cycle_ticks = _ticks(config.cycle_s)
+        self._sample_step_ticks = _ticks(config.sample_step_s)
+        self._timer_ticks = _ticks(config.timer_step_s)
+        self._last_step = -self._timer_ticks  # the tick of the last step
+        self._listening = False  # as the grasp node: readings and steps only while active
+        self._sent_ticks: list[int | None] = [None] * len(FINGER_IDS)
+        self._sampled_forces = (0.0, 0.0, 0.0)
         self.states: list[tuple[float, str]] = []
         self.last_reason = ""
         self.set_palm(params.resolved_palm_mode())
+
+    @property
+    def t(self) -> float:
+        """Simulated time [s]."""
+        return self.tick * BUS_TICK_S
 
     def set_palm(self, mode: str) -> None:
         """The palm servo goals of a preset, as the kinematics node computes them."""
         for sid, angle in zip(PALM_IDS, self.workspace.servo_targets_for_mode(mode), strict=True):
             self.bus.servo(sid).set_goal_register(rad_to_ticks(float(angle)))
 
-    def advance(self, seconds: float) -> None:
-        """Step the servos and the world by ``seconds``, the controller every cycle."""
-        cycle_s = self.config.cycle_s
-        steps_per_cycle = max(1, round(cycle_s / BUS_TICK_S))
-        for _ in range(max(1, round(seconds / cycle_s))):
-            for _ in range(steps_per_cycle):
-                self.t += BUS_TICK_S
-                self.bus.tick(self.t)
-                self.world.step(self.t)
-            self._cycle()
+    def request_grasp(self) -> tuple[bool, str]:
+        """A grasp request, as the node takes it: every reading forgotten, then listening."""
+        self._listen()
+        return self.controller.request_grasp(self.t)
 
-    def _cycle(self) -> None:
-        forces = self.readings.read(self.t, self._last_forces)
-        fingers = []
+    def advance(self, seconds: float) -> None:
+        """Step the servos and the world by ``seconds``; readings and controller steps on
+        their own schedules."""
+        for _ in range(_ticks(seconds)):
+            self.tick += 1
+            t = self.t
+            self.bus.tick(t)
+            self.world.step(t)
+            if self._listening:
+                self._board_sample(t)
+                if self.tick % self._cycle_ticks == 0:
+                    self._bus_cycle(t)
+                if (self._listening and self.tick % self._timer_ticks == 0
+                        and self.tick - self._last_step >= self._timer_ticks):
+                    self._step()
+            self._sampled_forces = self.pads.forces
+
+    def _listen(self) -> None:
+        if self._listening:
+            return
+        self._listening = True
+        self.inputs.forget(errors=True)  # attached: the error bits come with every cycle
+        self.controller.forget_readings()
+        self._sent_ticks = [None] * len(FINGER_IDS)
+        self._last_step = -self._timer_ticks
+
+    def _board_sample(self, t: float) -> None:
+        forces = self.readings.read(t, self._sampled_forces)
+        touch = self.inputs.add_forces([(i, f, t) for i, f in enumerate(forces)], t,
+                                       self.controller.machine.params.contact_threshold_n)
+        due = (self.inputs.sample_complete
+               and self.tick - self._last_step >= self._sample_step_ticks)
+        if (due or touch) and self.controller.state in ACTIVE_STATES:
+            self._step()
+
+    def _bus_cycle(self, t: float) -> None:
+        fingers = {}
         for i, sid in enumerate(FINGER_IDS):
             servo = self.bus.servo(sid)
             stall = servo.model.stall_torque_nm
             load = servo.motor_torque_nm / stall if stall else 0.0
-            fingers.append(FingerInput(forces[i], True, ticks_to_rad(servo.present_position),
-                                       load, error_bits=servo.status_byte))
-        self._last_forces = self.pads.forces
-        palm_bits = tuple(self.bus.servo(sid).status_byte for sid in PALM_IDS)
-        inputs = GraspInputs(tuple(fingers), self.config.cycle_s,  # type: ignore[arg-type]
-                             palm_height_m=self.world.palm_shape()[2],
-                             palm_error_bits=palm_bits)  # type: ignore[arg-type]
-        cmd = self.controller.step(inputs, self.t)
-        for sid, goal, (low, high) in zip(FINGER_IDS, cmd.finger_goals,
-                                          self.config.finger_limits_rad, strict=True):
+            fingers[i] = (ticks_to_rad(servo.present_position), abs(load))
+            self.inputs.set_error_bits(i, servo.status_byte)
+        for p, sid in enumerate(PALM_IDS):
+            self.inputs.set_palm_error_bits(p, self.bus.servo(sid).status_byte)
+        self.inputs.add_joints(t, fingers, t)
+        self.inputs.set_palm_height(self.world.palm_shape()[2])
+
+    def _step(self) -> None:
+        self._last_step = self.tick
+        cmd = self.controller.step(self.inputs.take_inputs(self.t), self.t)
+        if not self.states or self.states[-1][1] != cmd.state:
+            self._sent_ticks = [None] * len(FINGER_IDS)  # new state: all go out
+        for i, (sid, goal, (low, high)) in enumerate(zip(
+                FINGER_IDS, cmd.finger_goals, self.config.finger_limits_rad, strict=True)):
             if goal is not None and math.isfinite(goal):
-                self.bus.servo(sid).set_goal_register(rad_to_ticks(min(max(goal, low), high)))
+                ticks = rad_to_ticks(min(max(goal, low), high))
+                if ticks != self._sent_ticks[i]:
+                    self._sent_ticks[i] = ticks
+                    self.bus.servo(sid).set_goal_register(ticks)
         if cmd.palm_mode is not None:
             self.set_palm(cmd.palm_mode)
         if not self.states or self.states[-1][1] != cmd.state:
             self.states.append((self.t, cmd.state))
         if cmd.reason:
             self.last_reason = cmd.reason
+        if cmd.state in DORMANT_STATES:
+            self._listening = False
 
     @property
     def state(self) -> str:
@@ -247,7 +316,7 @@ def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = Tr
     hand.advance(PALM_SETTLE_S)  # the palm reaches its mode
     hand.world.place_object(body)
     hand.advance(0.5)
-    reply = hand.controller.request_grasp(hand.t)
+    reply = hand.request_grasp()
     if not reply[0]:
         raise RuntimeError(f"grasp refused: {reply[1]}")
     start = len(hand.states)
