@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 from sensor_msgs.msg import JointState
 
+from bricard_hand_driver.feetech.control_table import ErrorBit
 from bricard_hand_driver.hand_config import GoalRejectedError
 from bricard_hand_driver.hand_io import HandIO
 from bricard_hand_driver.sim.hardware_sim import HardwareSim
@@ -187,3 +188,32 @@ def test_handed_over_targets_of_a_held_group_are_dropped(rig: tuple[HardwareSim,
     with io._lock:
         io._write_pending()
     assert io.commands.get("dropped: feedback lost") == 1 and io.commands.accepted == 2
+
+
+def test_handed_over_targets_of_a_tripped_group_are_dropped(
+        rig: tuple[HardwareSim, HandIO]) -> None:  # noqa: F811
+    sim, io = rig
+    present = {j.name: j.position for j in io.read_servos(time.monotonic()).joints}
+    ticks = io.hand.goal_ticks(present)  # the positions: what a hold writes
+    palm_targets = {n: present[n] + 0.05 for n in ("palm_1", "palm_2")}
+    moved = io.hand.goal_ticks(palm_targets)
+    _handed_over(io, lambda: io.set_targets({"finger_1": present["finger_1"] + 0.05}))
+    _handed_over(io, lambda: io.set_targets({"palm_1": palm_targets["palm_1"]}))
+    sim.command("servo_error_bits", id=3, set=int(ErrorBit.OVERLOAD))
+    mark = time.monotonic()
+    io.read_servos(time.monotonic())  # reads palm_3's overload bit, then writes what it may
+    assert "overload on palm_3" in io.stats.last_error
+    assert io.commands.accepted == 2  # one write carried the finger goal (merged per servo)
+    sim.command("servo_error_bits", id=3, clear=0xFF)
+    io.read_servos(time.monotonic())
+    _handed_over(io, lambda: io.set_targets({"palm_2": palm_targets["palm_2"]}))  # accepted
+    sim.command("servo_error_bits", id=3, set=int(ErrorBit.OVERLOAD))  # then palm_3 trips
+    io.read_servos(time.monotonic())
+    assert io.commands.get("dropped: overload") == 1 and io.commands.accepted == 2
+    time.sleep(0.05)  # the simulator logs what it has read
+    goals = sim.command("servo_goal_log", since=mark)
+    assert [int(g[1]) for g in goals if g[1] == 4] == [4]
+    palm = [(int(g[1]), int(g[2])) for g in goals if g[1] in (1, 2, 3)]
+    assert palm, "each trip holds the palm where it is"
+    assert all(t == ticks[i] for i, t in palm), palm  # the holds, never the targets
+    assert all(t != moved[i] for i, t in palm if i in moved), (palm, moved)

@@ -1,8 +1,8 @@
 """HandIO's fault rules, in-process against HardwareSim (no ROS): each fix the suite needed.
 
 Fast and pinpointed companions of the end-to-end scenarios: stale readings after a servo-port
-loss, a lost servo holding its whole group, holds clamped into the limits, and torque and stop
-requests that cannot reach the servos saying so.
+loss, a lost or a tripped servo holding its whole group, holds clamped into the limits, and
+torque and stop requests that cannot reach the servos saying so.
 """
 
 from __future__ import annotations
@@ -14,11 +14,13 @@ from typing import Any
 import pytest
 
 from bricard_hand_driver.errors import HandError
+from bricard_hand_driver.feetech.control_table import STS, ErrorBit
 from bricard_hand_driver.hand_config import GoalRejectedError
 from bricard_hand_driver.hand_io import HandIO, HandIOSettings, ServoCycle
 from bricard_hand_driver.sensor_params import default_calibration
 from bricard_hand_driver.sim.hardware_sim import HardwareSim
 from bricard_hand_driver.stack.faults.fault_stack import INITIAL, configured_hand
+from bricard_hand_msgs_py import commands as reasons
 
 
 @pytest.fixture()
@@ -75,6 +77,88 @@ def test_a_lost_servo_holds_its_whole_group(rig: tuple[HardwareSim, HandIO]) -> 
     assert io.set_targets({"finger_1": 0.1})
 
 
+def trip(sim: HardwareSim, io: HandIO, servo_id: int) -> None:
+    """Hold servo ``servo_id`` past its overload torque until its protection trips, as an
+    object in the way does: the simulator sets the overload bit and turns its torque off
+    (protection time cut to 0.1 s); then one cycle reads the bit."""
+    sim.command("servo_set_register", id=servo_id, address=STS.PROTECTION_TIME.address,
+                value=10)
+    stall = io.settings.stall_torque_nm
+    sim.command("servo_external_torque", id=servo_id, nm=0.9 * stall)  # held, not moved
+    deadline = time.monotonic() + 5.0
+    try:
+        while not sim.command("servo_state", id=servo_id)[0]["status"] & ErrorBit.OVERLOAD:
+            assert time.monotonic() < deadline, "the servo never tripped"
+            cycles(io)
+            time.sleep(0.01)
+    finally:
+        sim.command("servo_external_torque", id=servo_id, nm=0.0)
+    assert not sim.command("servo_state", id=servo_id)[0]["torque_enabled"]
+    cycles(io)
+
+
+def spy_writes(io: HandIO) -> list[dict[int, int]]:
+    """Every goal write HandIO makes from now on (the goals of each SYNC WRITE)."""
+    bus = io.bus
+    assert bus is not None
+    written: list[dict[int, int]] = []
+    write = bus.sync_write_goals
+
+    def spy(goals: Any, **kw: Any) -> Any:
+        written.append(dict(goals))
+        return write(goals, **kw)
+
+    bus.sync_write_goals = spy  # type: ignore[method-assign]
+    return written
+
+
+def test_a_tripped_servo_holds_its_whole_group_until_torque_enable_clears_it(
+        rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    present = {j.name: j.position for j in cycles(io).joints}
+    trip(sim, io, 1)
+    written = spy_writes(io)
+    for targets in ({"palm_2": present["palm_2"]},  # a healthy palm servo alone: refused too
+                    {n: present[n] for n in ("palm_1", "palm_2", "palm_3")}):
+        with pytest.raises(GoalRejectedError) as info:
+            io.set_targets(targets)
+        assert info.value.reason == reasons.OVERLOAD and info.value.key == "refused: overload"
+        message = str(info.value)
+        for part in ("palm_1", "overload protection turned its torque off",
+                     "the palm group is held", "free it, then call torque_enable"):
+            assert part in message, message
+    assert io.commands.get("refused: overload") == 2 and io.commands.accepted == 0
+    cycles(io, 3)  # nothing refused is written later either
+    assert written == []
+    finger = io.set_targets({"finger_1": present["finger_1"] + 0.1})  # fingers still open
+    assert written == [finger]
+    io.enable_torque()  # the write's acknowledgement already has the bit cleared
+    assert not sim.command("servo_state", id=1)[0]["status"] & ErrorBit.OVERLOAD
+    del written[:]
+    palm = io.set_targets({"palm_2": present["palm_2"]})  # at once, before the next cycle
+    assert palm and written[-1] == palm
+    assert io.commands.get("refused: overload") == 2 and io.commands.accepted == 2
+
+
+def test_the_trip_rule_follows_the_newest_status_byte(rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    present = {j.name: j.position for j in cycles(io).joints}
+    sim.command("servo_error_bits", id=5, set=int(ErrorBit.OVERLOAD | ErrorBit.OVERHEAT))
+    sim.command("servo_error_bits", id=6, set=int(ErrorBit.OVERLOAD))
+    assert io.set_targets({"finger_1": present["finger_1"]})  # not read yet: accepted
+    cycles(io)
+    with pytest.raises(GoalRejectedError,
+                       match="overload on finger_2 and finger_3: their overload protection "
+                             "turned their torque off, so the finger group is held; free them"):
+        io.set_targets({"finger_1": present["finger_1"]})
+    assert io.set_targets({"palm_1": present["palm_1"]})
+    sim.command("servo_error_bits", id=5, clear=int(ErrorBit.OVERLOAD))  # overheat stays
+    sim.command("servo_error_bits", id=6, clear=0xFF)
+    cycles(io)
+    assert io.set_targets({"finger_1": present["finger_1"]})
+    assert io.commands.get("refused: overload") == 1
+
+
 def finger_goals(sim: HardwareSim, since: float) -> list[Any]:
     """The goals written to finger_1 and finger_2 (ids 4, 5) since ``since``."""
     time.sleep(0.05)  # the simulator logs what it has read
@@ -96,6 +180,24 @@ def test_a_lost_servo_holds_a_moving_group_where_it_is(
     holds = finger_goals(sim, mark)
     assert {g[1] for g in holds} == {4, 5}
     assert all(g[2] != far for g in holds)  # held where they are, short of their goal
+
+
+def test_a_trip_holds_a_moving_group_where_it_is(rig: tuple[HardwareSim, HandIO]) -> None:
+    sim, io = rig
+    for sid in (4, 5):  # pushed back harder than the servos can pull, as by an object
+        sim.command("servo_external_torque", id=sid, nm=-3.0)
+    io.set_targets({"finger_1": 1.2, "finger_2": 1.2})
+    far = io.hand.goal_ticks({"finger_1": 1.2})[4]
+    cycles(io, 3)
+    mark = time.monotonic()
+    sim.command("servo_error_bits", id=6, set=int(ErrorBit.OVERLOAD))  # finger_3 trips
+    cycles(io, 3)
+    assert "overload on finger_3: the finger group is held" in io.stats.last_error
+    holds = finger_goals(sim, mark)
+    assert sorted(int(g[1]) for g in holds) == [4, 5]  # once, at the cycle that read the bit
+    assert all(g[2] != far for g in holds)  # held where they are, short of their goal
+    palm = [g for g in sim.command("servo_goal_log", since=mark) if g[1] in (1, 2, 3)]
+    assert palm == []  # the other group keeps its goals
 
 
 def test_holds_are_clamped_into_the_configured_limits(rig: tuple[HardwareSim, HandIO]) -> None:

@@ -18,9 +18,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 
+from bricard_hand_driver.feetech.units import ticks_to_rad
 from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.sim.objects import get_object
 from bricard_hand_driver.stack import (
@@ -297,43 +299,116 @@ def test_hand_wide_stop_ends_the_grasp_and_no_finger_goal_follows(stack: Stack) 
     wait_for(lambda: stack.state == "idle", 10, "grasp/state idle after the hand-wide stop")
 
 
+def driver_counts_since(counts: list[tuple[float, dict[str, int]]], since: float
+                        ) -> dict[str, int]:
+    """The first of the driver's command counters (its /diagnostics ``commands`` status,
+    1 Hz) received after ``since``."""
+    return wait_for(lambda: next((c for t, c in counts if t >= since), None), 10,
+                    "the driver's commands status")
+
+
 def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
         stack: Stack) -> None:
     """A palm servo held past its overload torque trips (torque off): the palm no longer
-    holds its shape, so a grasp faults and the next is refused with the remedy; once
-    ``torque_enable`` has cleared the trip, grasps run again."""
+    holds its shape, so a grasp faults and the next is refused with the remedy, and the
+    driver refuses palm goals (saying why, counted on /diagnostics) while finger goals still
+    go through; once ``torque_enable`` has cleared the trip, palm commands and grasps run
+    again."""
     stack.open_hand()
     stack.control("object_remove")
-    palm_1 = PALM_IDS[0]
-    stack.control("servo_external_torque", id=palm_1, nm=5.0)  # far past the stall torque
-    try:
-        wait_for(lambda: stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD, 10,
-                 "palm_1 tripping its overload protection")
-    finally:
-        stack.control("servo_external_torque", id=palm_1, nm=0.0)
-    assert not stack.control("servo_state", id=palm_1)[0]["torque_enabled"]
-    # /diagnostics says so on the servo, with the remedy
     driver_status = f"{names.DEFAULT_NAMESPACE}/{names.DRIVER_NODE}: servo palm_1"
+    commands_status = f"{names.DEFAULT_NAMESPACE}/{names.DRIVER_NODE}: commands"
     seen: list[str] = []
-    diagnostics = stack.node.create_subscription(
-        DiagnosticArray, names.DIAGNOSTICS,
-        lambda m: seen.extend(s.message for s in m.status
-                              if s.name == driver_status and s.level == DiagnosticStatus.ERROR),
-        qos.DIAGNOSTICS)
+    counts: list[tuple[float, dict[str, int]]] = []  # (received, the driver's counters)
+    heights: list[float] = []
+
+    def on_diagnostics(m: DiagnosticArray) -> None:
+        for st in m.status:
+            if st.name == driver_status and st.level == DiagnosticStatus.ERROR:
+                seen.append(st.message)
+            elif st.name == commands_status:
+                counts.append((time.monotonic(), {v.key: int(v.value) for v in st.values}))
+
+    subs = [stack.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diagnostics,
+                                           qos.DIAGNOSTICS),
+            stack.node.create_subscription(JointState, names.PALM_STATE,
+                                           lambda m: heights.append(m.position[2]), qos.STATE)]
+    height_pub = stack.node.create_publisher(Float64, names.PALM_HEIGHT_CMD, qos.COMMAND)
+    targets_pub = stack.node.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
     try:
+        wait_for(lambda: (heights and counts and height_pub.get_subscription_count()
+                          and targets_pub.get_subscription_count()), 10,
+                 "palm/state, the driver's commands status, the kinematics node and the driver")
+        height = heights[-1]  # the palm's shape before the trip, to command it back to
+        palm_1 = PALM_IDS[0]
+        stack.control("servo_external_torque", id=palm_1, nm=5.0)  # far past the stall torque
+        try:
+            wait_for(lambda: stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD,
+                     10, "palm_1 tripping its overload protection")
+        finally:
+            stack.control("servo_external_torque", id=palm_1, nm=0.0)
+        assert not stack.control("servo_state", id=palm_1)[0]["torque_enabled"]
+        # /diagnostics says so on the servo, with the remedy
         wait_for(lambda: any("overload" in m and "torque_enable" in m for m in seen), 10,
                  f"{driver_status} ERROR with overload and its remedy (seen {seen[-1:]})")
+        # a palm command now is refused by the driver, with the servo and the remedy, and
+        # nothing of it reaches the bus
+        mark = time.monotonic()
+        refused = counts[-1][1]["refused: overload"]
+
+        def palm_command_refused() -> bool:
+            height_pub.publish(Float64(data=height))
+            time.sleep(0.2)
+            return counts[-1][1]["refused: overload"] > refused
+
+        wait_for(palm_command_refused, 10, "the driver counting a palm command as "
+                 f"'refused: overload' (now {counts[-1][1]})")
+        refusal = ("overload on palm_1: its overload protection turned its torque off, so the "
+                   "palm group is held; free it, then call torque_enable")
+        driver_log = stack.procs[0].log_text()
+        assert refusal in driver_log, driver_log[-2000:]
+        goals = stack.control("servo_goal_log", since=mark)
+        assert [g for g in goals if int(g[1]) in PALM_IDS] == []
+        # the fingers still take goals (here, where they are)
+        fingers = [s for s in stack.control("servo_state") if s["id"] in FINGER_IDS]
+        finger_targets = JointState(name=list(names.FINGER_SERVOS),
+                                    position=[ticks_to_rad(s["position_ticks"]) for s in fingers])
+        mark = time.monotonic()
+
+        def finger_goals_written() -> bool:
+            targets_pub.publish(finger_targets)
+            time.sleep(0.2)
+            goals = stack.control("servo_goal_log", since=mark)
+            return {int(g[1]) for g in goals} >= set(FINGER_IDS)
+
+        wait_for(finger_goals_written, 10, "finger goals on the bus while palm_1 is tripped")
+        assert stack.call(stack.grasp).success  # its readings start with the grasp
+        stack.wait_state({"fault"}, 5)
+        reply = stack.call(stack.grasp)
+        assert not reply.success
+        assert "palm_1 servo error 0x20 (overload)" in reply.message, reply.message
+        assert "torque_enable" in reply.message, reply.message
+        refused = driver_counts_since(counts, time.monotonic() + 0.3)["refused: overload"]
+        reply = call_service(stack.torque, SetBool.Request(data=True), "torque_enable")
+        assert reply.success, reply.message
+        assert stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD == 0
+        # the same palm command is written now
+        mark = time.monotonic()
+
+        def palm_command_written() -> bool:
+            height_pub.publish(Float64(data=height))
+            time.sleep(0.2)
+            goals = stack.control("servo_goal_log", since=mark)
+            return {int(g[1]) for g in goals} >= set(PALM_IDS)
+
+        wait_for(palm_command_written, 10, "palm goals on the bus after torque_enable")
+        after = driver_counts_since(counts, time.monotonic() + 0.3)
+        assert after["refused: overload"] == refused, after  # none refused after torque_enable
     finally:
-        stack.node.destroy_subscription(diagnostics)
-    assert stack.call(stack.grasp).success  # its readings start with the grasp
-    stack.wait_state({"fault"}, 5)
-    reply = stack.call(stack.grasp)
-    assert not reply.success
-    assert "palm_1 servo error 0x20 (overload)" in reply.message, reply.message
-    assert "torque_enable" in reply.message, reply.message
-    reply = call_service(stack.torque, SetBool.Request(data=True), "torque_enable")
-    assert reply.success, reply.message
-    assert stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD == 0
+        for sub in subs:
+            stack.node.destroy_subscription(sub)
+        stack.node.destroy_publisher(height_pub)
+        stack.node.destroy_publisher(targets_pub)
     # the bits clear with the next cycle (composed) or /diagnostics period (separate)
     wait_for(lambda: stack.call(stack.grasp).success, 10, "a grasp accepted again")
     stack.wait_state({"empty"}, 30)

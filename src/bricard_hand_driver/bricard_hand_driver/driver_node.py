@@ -182,7 +182,8 @@ class DriverNode(LifecycleNode):
         self.commands = CommandCounter(
             refused=(reasons.EMPTY, reasons.WRONG_LENGTH, reasons.UNKNOWN_NAME,
                      reasons.REPEATED_NAME, reasons.NOT_FINITE, reasons.OUT_OF_RANGE,
-                     reasons.TORQUE_OFF, reasons.FEEDBACK_LOST, reasons.NOT_ACTIVE),
+                     reasons.TORQUE_OFF, reasons.FEEDBACK_LOST, reasons.OVERLOAD,
+                     reasons.NOT_ACTIVE),
             dropped=(reasons.LINK_DOWN, reasons.STOPPED),
         )
         self._cmd_group = MutuallyExclusiveCallbackGroup()

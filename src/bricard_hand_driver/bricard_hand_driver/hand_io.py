@@ -14,8 +14,16 @@ driver promises:
   (the bus went away, the group was held, a stop came first); ``on_drop`` hears of drops;
 - a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held:
   goals for any servo of that group are refused until it answers again;
-- a hold (stop, a lost servo's group, a reconnect) is the measured position clamped into the
-  configured limits, so a servo forced past a limit is held at the limit, never beyond it;
+- so is the group of a servo that tripped its overload protection (which turned its torque
+  off): the cycle that reads the overload bit holds that group where it is, and while the
+  newest status byte from any servo of a group has the bit, goals for that group are refused
+  with the servo's name and the remedy (free it, then call torque_enable); the other group's
+  goals are still written.  Re-enabling torque clears the trip, and the status byte of the
+  torque write's acknowledgement (or of the next read) without the bit lets the group's
+  goals through again;
+- a hold (stop, a lost or tripped servo's group, a reconnect) is the measured position
+  clamped into the configured limits, so a servo forced past a limit is held at the limit,
+  never beyond it;
 - when the servo port vanishes the cycle keeps running, reconnects when it comes back, and
   re-reads positions (and makes them the goals) before writing anything else; what was read
   before the loss is marked stale (``fresh=False``) so it is never published as new.
@@ -40,7 +48,7 @@ from bricard_hand_msgs_py.commands import CommandCounter
 
 from .errors import ConfigurationError, HandError, HandTimeoutError, TransportError
 from .feetech.bus import FeetechBus, Miss, ServoState
-from .feetech.control_table import STS3215
+from .feetech.control_table import STS3215, ErrorBit
 from .feetech.units import rad_to_ticks
 from .hand_config import GoalRejectedError, HandConfig
 from .sensor.calibration import CalibrationConfig, TareResult
@@ -132,6 +140,7 @@ class HandIO:
         self._readings: dict[int, JointReading] = {}
         self._goals: dict[int, int] = {}
         self._servo_connected = False
+        self._tripped_ids: frozenset[int] = frozenset()  # overload bit in the last cycle
         self._next_reconnect = 0.0
         self._last_sample: ForceSample | None = None  # the newest fingertip sample (tare)
         self._names = {s.servo_id: s.name for s in hand.servos}
@@ -139,6 +148,9 @@ class HandIO:
         self._groups = {
             s.servo_id: s.name.split("_")[0] for s in hand.servos
         }  # palm_1 -> "palm", finger_2 -> "finger"
+        self._group_ids = {
+            g: tuple(i for i in hand.ids if self._groups[i] == g) for g in self._groups.values()
+        }  # "palm" -> (1, 2, 3)
         # The cycle's SYNC READs while a grasp runs: the fingers (the grasp's servos), then
         # the palm.  A goal that arrives during the first is written before the second.
         order = sorted(self._groups.values(), key=lambda g: g != "finger")
@@ -293,7 +305,8 @@ class HandIO:
         """Validate and write goal angles [rad] by servo name now; returns the goals accepted.
 
         Raises :class:`GoalRejectedError` (nothing written) for limits, unknown names, a relaxed or
-        disconnected hand, or a servo whose feedback is lost.  If the bus cycle is in the middle
+        disconnected hand, or a group held by a servo whose feedback is lost or whose overload
+        protection tripped (:meth:`_held`).  If the bus cycle is in the middle
         of its read (it holds the servo lock for a SYNC READ, longer when it retries a late
         reply), the goals are handed to it and written the moment the read ends, checked
         again then: a caller never waits for the bus, and the next cycle is not waited for.
@@ -333,22 +346,61 @@ class HandIO:
             self._lock.release()
 
     def _refuse_if_held(self, goals: Mapping[int, int]) -> None:
-        """GoalRejectedError if these goals may not be written now (torque, bus, lost group)."""
+        """GoalRejectedError if these goals may not be written now (torque, bus, held group)."""
         if not self.active or not self.torque_on:
             raise GoalRejectedError("torque is off: enable it (torque_enable) first",
                                     reasons.TORQUE_OFF)
         if not self._servo_connected:
             raise GoalRejectedError("the servo bus is disconnected; waiting for it",
                                     reasons.LINK_DOWN, dropped=True)
-        held = sorted({self._groups[i] for i in goals} & self._lost_groups())
-        if held:
+        held = self._held({self._groups[i] for i in goals})
+        if held is not None:
+            raise held[1]
+
+    def _held(self, groups: set[str]) -> tuple[set[str], GoalRejectedError] | None:
+        """Which of ``groups`` are held, and the refusal for their goals; None if none is.
+
+        A group is held while one of its servos has lost feedback (``feedback lost``), or
+        while the newest status byte from one of its servos has the overload bit
+        (``overload``): that servo's overload protection has turned its torque off, and the
+        others of its group must not move against a limp one (the three palm cables close
+        one linkage).  Both are named when both hold groups; the reason is then the loss's.
+        """
+        lost_groups = groups & self._lost_groups()
+        tripped = self._tripped(groups - lost_groups)
+        if not lost_groups and not tripped:
+            return None
+        parts = []
+        if lost_groups:
             lost = ", ".join(sorted(self.stats.lost_servos))
-            raise GoalRejectedError(f"no feedback from {lost}: the {'/'.join(held)} group is held",
-                                    reasons.FEEDBACK_LOST)
+            parts.append(f"no feedback from {lost}: the {'/'.join(sorted(lost_groups))} group "
+                         "is held")
+        if tripped:
+            who = [self._names[i] for i in tripped]
+            one = len(who) == 1
+            names_text = who[0] if one else ", ".join(who[:-1]) + " and " + who[-1]
+            held_text = "/".join(sorted({self._groups[i] for i in tripped}))
+            parts.append(f"overload on {names_text}: {'its' if one else 'their'} overload "
+                         f"protection turned {'its' if one else 'their'} torque off, so the "
+                         f"{held_text} group is held; free {'it' if one else 'them'}, then call "
+                         "torque_enable")
+        reason = reasons.FEEDBACK_LOST if lost_groups else reasons.OVERLOAD
+        held_groups = lost_groups | {self._groups[i] for i in tripped}
+        return held_groups, GoalRejectedError("; ".join(parts), reason)
 
     def _lost_groups(self) -> set[str]:
         """The servo groups held because one of their servos lost feedback."""
         return {self._groups[i] for i, n in self._names.items() if n in self.stats.lost_servos}
+
+    def _tripped(self, groups: set[str]) -> list[int]:
+        """The servos of ``groups`` whose newest status byte (:meth:`FeetechBus.status_byte`:
+        the cycle's read, or the acknowledgement of a write such as torque_enable's) has the
+        overload bit, group by group."""
+        bus = self.bus
+        if bus is None or not groups:
+            return []
+        return [i for g in sorted(groups) for i in self._group_ids[g]
+                if bus.status_byte(i) & ErrorBit.OVERLOAD]
 
     def _take_pending(self) -> tuple[dict[int, int], int]:
         """The goals handed over during the read that may still be written, and how many
@@ -358,17 +410,19 @@ class HandIO:
             handed_over, self._pending_commands = self._pending_commands, 0
         if not pending:
             return {}, 0
-        # Each servo group on its own: goals of a group held by a lost servo are dropped,
-        # the other group's are still written (they were accepted from separate commands).
-        lost_groups = self._lost_groups()
-        writable = {i: t for i, t in pending.items() if self._groups[i] not in lost_groups}
-        if len(writable) < len(pending):
+        # Each servo group on its own: goals of a group held by a lost or a tripped servo are
+        # dropped, the other group's are still written (they were accepted from separate
+        # commands).
+        held = self._held({self._groups[i] for i in pending})
+        writable = pending
+        if held is not None:
+            held_groups, refusal = held
+            writable = {i: t for i, t in pending.items() if self._groups[i] not in held_groups}
             self.stats.goals_rejected += 1
-            lost = ", ".join(sorted(self.stats.lost_servos))
-            self.stats.last_error = f"goals refused after the read: no feedback from {lost}"
-        if not writable:
-            self._dropped(reasons.FEEDBACK_LOST, handed_over)
-            return {}, 0
+            self.stats.last_error = f"goals refused after the read: {refusal}"
+            if not writable:
+                self._dropped(refusal.reason, handed_over)
+                return {}, 0
         try:
             self._refuse_if_held(writable)  # torque off or the bus gone meanwhile
         except GoalRejectedError as exc:
@@ -473,6 +527,7 @@ class HandIO:
                 else:
                     self._update_readings(states)
                     self._check_feedback()
+                    self._check_trips()
             if self._servo_connected:
                 self._write_pending()
             else:
@@ -570,6 +625,34 @@ class HandIO:
                         self._lost_bus(exc)
             elif not lost:
                 self.stats.lost_servos.discard(name)
+
+    def _check_trips(self) -> None:
+        """A servo whose newest status byte has newly the overload bit holds its group.
+
+        Its overload protection has turned its torque off: the group (the tripped servo
+        too, in case its torque stayed on) is held at the measured positions, clamped, so
+        that none of them goes on towards an older goal against a limp one; its goals are
+        refused from here on (:meth:`_held`)."""
+        bus = self.bus
+        assert bus is not None
+        tripped = frozenset(i for i in self.hand.ids if bus.status_byte(i) & ErrorBit.OVERLOAD)
+        new = tripped - self._tripped_ids
+        self._tripped_ids = tripped
+        if not new:
+            return
+        groups = {self._groups[i] for i in new}
+        self.stats.last_error = (
+            "overload on " + ", ".join(self._names[i] for i in sorted(new))
+            + f": the {'/'.join(sorted(groups))} group is held")
+        hold = self._hold({
+            i: t for i, t in self._present_ticks().items() if self._groups[i] in groups
+        })
+        if hold and self.active and self.torque_on:
+            self._goals.update(hold)
+            try:
+                bus.sync_write_goals(hold)
+            except TransportError as exc:
+                self._lost_bus(exc)
 
     def _lost_bus(self, exc: Exception) -> None:
         if self._servo_connected:

@@ -288,6 +288,12 @@ class FeetechBus(BusSetupOperations):
         with self._lock:
             return dict(self._stats.consecutive_misses)
 
+    def status_byte(self, servo_id: int) -> int:
+        """The status error byte of ``servo_id``'s newest reply, to whatever it answered (a
+        SYNC READ, a WRITE's acknowledgement), 0 before its first.  Not under the bus lock: a
+        caller never waits for a transaction in progress (one dict lookup)."""
+        return self._stats.last_error.get(servo_id, 0)
+
     @property
     def servos(self) -> dict[int, ServoInfo]:
         """What the last :meth:`connect` found, by ID."""
