@@ -165,14 +165,20 @@ def finger_goals(sim: HardwareSim, since: float) -> list[Any]:
     return [g for g in sim.command("servo_goal_log", since=since) if g[1] in (4, 5)]
 
 
+def fingers_blocked_short_of_a_far_goal(sim: HardwareSim, io: HandIO) -> int:
+    """finger_1 and finger_2 sent to a far goal and pushed back harder than they can pull,
+    as by an object; returns that goal [ticks]."""
+    for sid in (4, 5):
+        sim.command("servo_external_torque", id=sid, nm=-3.0)
+    io.set_targets({"finger_1": 1.2, "finger_2": 1.2})
+    cycles(io, 3)
+    return io.hand.goal_ticks({"finger_1": 1.2})[4]
+
+
 def test_a_lost_servo_holds_a_moving_group_where_it_is(
         rig: tuple[HardwareSim, HandIO]) -> None:
     sim, io = rig
-    for sid in (4, 5):  # pushed back harder than the servos can pull, as by an object
-        sim.command("servo_external_torque", id=sid, nm=-3.0)
-    io.set_targets({"finger_1": 1.2, "finger_2": 1.2})
-    far = io.hand.goal_ticks({"finger_1": 1.2})[4]
-    cycles(io, 3)
+    far = fingers_blocked_short_of_a_far_goal(sim, io)
     mark = time.monotonic()
     sim.command("servo_silence", id=6, on=True)
     cycles(io, 6)
@@ -184,11 +190,7 @@ def test_a_lost_servo_holds_a_moving_group_where_it_is(
 
 def test_a_trip_holds_a_moving_group_where_it_is(rig: tuple[HardwareSim, HandIO]) -> None:
     sim, io = rig
-    for sid in (4, 5):  # pushed back harder than the servos can pull, as by an object
-        sim.command("servo_external_torque", id=sid, nm=-3.0)
-    io.set_targets({"finger_1": 1.2, "finger_2": 1.2})
-    far = io.hand.goal_ticks({"finger_1": 1.2})[4]
-    cycles(io, 3)
+    far = fingers_blocked_short_of_a_far_goal(sim, io)
     mark = time.monotonic()
     sim.command("servo_error_bits", id=6, set=int(ErrorBit.OVERLOAD))  # finger_3 trips
     cycles(io, 3)
