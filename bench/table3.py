@@ -18,7 +18,8 @@ the palm mode explicitly, place the object, grasp.
   objects and protocol with the grasp controller's pure core stepped beside it on one
   simulated clock (``bricard_hand_driver.sim.lockstep``: no serial links, no nodes, no host
   timing).  It separates what the physics and the controller do from what a loaded host
-  does to the stack, and runs a whole table in about a minute.
+  does to the stack, and gives the same table on every run (its time: the ``in ... s`` of
+  its summary line).
 - **Planar** (one trial per cell, its model has no object dynamics): the hold verdict of the
   planar physics sampled over the hold (friction ``mu * sum(N)`` against ``m (g + a)``).
 
