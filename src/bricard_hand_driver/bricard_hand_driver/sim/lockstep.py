@@ -264,8 +264,10 @@ class LockstepHand:
     def _step(self) -> None:
         self._last_step = self.tick
         cmd = self.controller.step(self.inputs.take_inputs(self.t), self.t)
-        if not self.states or self.states[-1][1] != cmd.state:
+        new_state = not self.states or self.states[-1][1] != cmd.state
+        if new_state:
             self._sent_ticks = [None] * len(FINGER_IDS)  # new state: all go out
+            self.states.append((self.t, cmd.state))
         for i, (sid, goal, (low, high)) in enumerate(zip(
                 FINGER_IDS, cmd.finger_goals, self.config.finger_limits_rad, strict=True)):
             if goal is not None and math.isfinite(goal):
@@ -275,8 +277,6 @@ class LockstepHand:
                     self.bus.servo(sid).set_goal_register(ticks)
         if cmd.palm_mode is not None:
             self.set_palm(cmd.palm_mode)
-        if not self.states or self.states[-1][1] != cmd.state:
-            self.states.append((self.t, cmd.state))
         if cmd.reason:
             self.last_reason = cmd.reason
         if cmd.state in DORMANT_STATES:
