@@ -117,7 +117,23 @@ def first_joints_after(stack: FaultStack, since: float, timeout: float) -> float
     if j is None:
         _missed(stack, since, [("joint_states", stack.joints)], "servo bus")
         return None
+    _before_recovery(stack, since, j.pub)
     return j.pub - since
+
+
+def _before_recovery(stack: FaultStack, since: float, until: float) -> None:
+    """Describe, for the text of a recovery slower than its limit (:meth:`Outcome.recovered`),
+    what was published before the complete joint_states: incomplete ones (a servo missing)
+    or none at all (the driver not reconnected, or not publishing), and the servo bus's
+    status then."""
+    partial = [j for j in stack.joints.published(since, until) if not set(j.names) >= ALL_NAMES]
+    parts = [f"{len(partial)} joint_states before it"]
+    if partial:
+        missing = sorted(ALL_NAMES - set(partial[-1].names))
+        parts.append(f"the last at {partial[-1].pub - since:+.3f} s without {', '.join(missing)}")
+    diags = [d for d in stack.diag.published(since, until) if d.name.endswith("servo bus")]
+    parts += [f"servo bus at {d.pub - since:+.3f} s: '{d.message}'" for d in diags[-3:]]
+    note_miss(" (" + "; ".join(parts) + ")")
 
 
 def _missed(stack: FaultStack, since: float, series: Sequence[tuple[str, Any]],

@@ -78,12 +78,14 @@ class Outcome:
 
     def recovered(self, seconds: float | None, limit: float | None = None, what: str = "") -> None:
         """Keep the worst recovery time; fail when it exceeds ``limit``."""
+        context = take_miss()  # what the wait saw (a slow recovery's, or a miss's)
         if seconds is None:
-            self.failures.append(f"{what}: never recovered{take_miss()}")
+            self.failures.append(f"{what}: never recovered{context}")
             return
         self.recovery_s = seconds if self.recovery_s is None else max(self.recovery_s, seconds)
         if limit is not None:
-            self.check(seconds <= limit, f"{what}: recovery took {seconds:.3f} s > {limit} s")
+            self.check(seconds <= limit,
+                       f"{what}: recovery took {seconds:.3f} s > {limit} s{context}")
 
     def note(self, text: str) -> None:
         self.notes.append(text)
