@@ -30,7 +30,9 @@ The world's real-time factor (simulated time over the time its stepping took, th
 running beside it) comes from the simulator's own counters.  A contact sheet of the MuJoCo
 grasps (one picture per cell, taken during the hold) is saved with ``--out``.  The planar
 world's grasp targets ``--target`` N per fingertip (2 N, the default): heavy objects need a
-higher target there (see docs/hand-physics.md).
+higher target there (see docs/hand-physics.md).  The friction budget printed before the
+summary names the objects that three pads at the target cannot carry through the lift by
+friction alone, in any world.
 
     .venv/bin/python bench/table3.py [--physics mujoco,lockstep,planar] [--trials 3]
         [--hold 3] [--target 2] [--objects ...] [--modes ...] [--out out/table3]
@@ -56,6 +58,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from bricard_hand_driver.grasp import GraspParams
 from bricard_hand_driver.grasp.machine import CLOSED_END_STATES
+from bricard_hand_driver.sim.hand_physics import check_hold
+from bricard_hand_driver.sim.mujoco_world import ProtocolSpec
 from bricard_hand_driver.sim.objects import get_object, list_objects
 from bricard_hand_driver.stack import prepare_environment, wait_for
 
@@ -276,6 +280,20 @@ def print_table(world: str, cells: dict[tuple[str, str], Cell], objects: list[st
     return ours_n, paper_n, agree
 
 
+def friction_shortfalls(objects: list[str], force_n: float, accel_m_s2: float) -> list[str]:
+    """The objects that three pads pressing at ``force_n`` cannot carry through a lift that
+    peaks at ``accel_m_s2`` by friction alone (``mu * 3 F`` against ``m (g + a)``): a
+    fingertip grasp at the target drops them whatever the model, unless the phalanges cage
+    them."""
+    short = []
+    for name in objects:
+        check = check_hold([force_n] * 3, get_object(name), accel_m_s2=accel_m_s2)
+        if not check.holds:
+            short.append(f"{name} ({check.friction_capacity_n:.2f} N < "
+                         f"{check.required_n:.2f} N)")
+    return short
+
+
 def save_contact_sheet(cells: dict[tuple[str, str], Cell], objects: list[str],
                        modes: list[str], out: Path, world: str = "mujoco") -> Path | None:
     from bricard_hand_driver.sim.render import contact_sheet, render_snapshot
@@ -351,6 +369,11 @@ def main() -> int:
           "controller on simulated time (no stack); planar: one trial, the physics' friction "
           f"verdict over the hold; {args.target:g} N per fingertip; paper: 3 trials, a success "
           "at 2/3 or more; * marks a disagreement")
+    accel = ProtocolSpec().peak_lift_accel_m_s2  # the protocol's lift (only its hold varies)
+    short = friction_shortfalls(objects, args.target, accel)
+    print(f"friction budget: three pads at {args.target:g} N carry mu * 3 * {args.target:g} N "
+          f"against m (g + {accel:.2f} m/s^2), the lift's peak; short for "
+          + (", ".join(short) if short else "none"))
     for world, (ours, _paper, agree, stats, elapsed) in results.items():
         rtf = stats.get("realtime_factor", math.nan)
         print(f"[{world}] success={ours}/{cells_n} agreement={agree / cells_n:.2f} "

@@ -210,6 +210,20 @@ def test_the_protocol_lifts_holds_moves_and_lowers_the_hand() -> None:
     assert 6.0 <= t < 6.0 + 0.01 + 1e-9  # the segments follow each other without a gap
 
 
+def test_the_lifts_peak_acceleration_is_its_paths() -> None:
+    """The closed form against the second difference of the arm's own path in the lift."""
+    spec = ProtocolSpec(lift_m=0.3, hold_s=3.0, move_m=0.2, lift_s=2.0, move_s=1.5)
+    motion = HandMotion((0.0, 0.0, 0.0))
+    motion.run(spec.segments(), 0.0)
+    dt, heights = 1e-3, []
+    for k in range(1, 2000):
+        motion.update(k * dt)
+        heights.append(float(motion.position[2]))
+    accel = max((heights[i - 1] - 2 * heights[i] + heights[i + 1]) / dt ** 2
+                for i in range(1, len(heights) - 1))
+    assert spec.peak_lift_accel_m_s2 == pytest.approx(accel, rel=1e-3)
+
+
 def test_dropped_time_does_not_move_the_arm() -> None:
     """Simulated time the world drops (a stalled host) pauses the arm's path: after the
     pause the hand is where it was, then goes on along the same path."""

@@ -138,6 +138,13 @@ class ProtocolSpec:
         if self.lift_s <= 0.0 or self.move_s <= 0.0:
             raise ValueError("protocol lift_s and move_s must be > 0")
 
+    @property
+    def peak_lift_accel_m_s2(self) -> float:
+        """The lift's largest upward acceleration, which adds to gravity in what the grip's
+        friction must carry: a minimum-jerk segment of length ``d`` over ``T`` peaks at
+        ``10 / sqrt(3) * d / T^2``."""
+        return 10.0 / math.sqrt(3.0) * self.lift_m / self.lift_s ** 2
+
     def segments(self) -> list[tuple[str, float, tuple[float, float, float]]]:
         """(phase, duration, displacement) in order."""
         return [
