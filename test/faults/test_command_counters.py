@@ -209,7 +209,7 @@ def test_handed_over_targets_of_a_tripped_group_are_dropped(
     _handed_over(io, lambda: io.set_targets({"palm_2": palm_targets["palm_2"]}))  # accepted
     sim.command("servo_error_bits", id=3, set=int(ErrorBit.OVERLOAD))  # then palm_3 trips
     io.read_servos(time.monotonic())
-    assert io.commands.get("dropped: overload") == 1 and io.commands.accepted == 2
+    assert io.commands.get("dropped: tripped") == 1 and io.commands.accepted == 2
     time.sleep(0.05)  # the simulator logs what it has read
     goals = sim.command("servo_goal_log", since=mark)
     assert [int(g[1]) for g in goals if g[1] == 4] == [4]

@@ -122,12 +122,12 @@ def test_a_tripped_servo_holds_its_whole_group_until_torque_enable_clears_it(
                     {n: present[n] for n in ("palm_1", "palm_2", "palm_3")}):
         with pytest.raises(GoalRejectedError) as info:
             io.set_targets(targets)
-        assert info.value.reason == reasons.OVERLOAD and info.value.key == "refused: overload"
+        assert info.value.reason == reasons.TRIPPED and info.value.key == "refused: tripped"
         message = str(info.value)
-        for part in ("palm_1", "overload protection turned its torque off",
+        for part in ("overload on palm_1", "its protection turned its torque off",
                      "the palm group is held", "free it, then call torque_enable"):
             assert part in message, message
-    assert io.commands.get("refused: overload") == 2 and io.commands.accepted == 0
+    assert io.commands.get("refused: tripped") == 2 and io.commands.accepted == 0
     cycles(io, 3)  # nothing refused is written later either
     assert written == []
     finger = io.set_targets({"finger_1": present["finger_1"] + 0.1})  # fingers still open
@@ -137,26 +137,51 @@ def test_a_tripped_servo_holds_its_whole_group_until_torque_enable_clears_it(
     del written[:]
     palm = io.set_targets({"palm_2": present["palm_2"]})  # at once, before the next cycle
     assert palm and written[-1] == palm
-    assert io.commands.get("refused: overload") == 2 and io.commands.accepted == 2
+    assert io.commands.get("refused: tripped") == 2 and io.commands.accepted == 2
 
 
-def test_the_trip_rule_follows_the_newest_status_byte(rig: tuple[HardwareSim, HandIO]) -> None:
+def reconnect(sim: HardwareSim, io: HandIO) -> None:
+    """Unplug and replug the servo port; cycle until HandIO has reconnected (and so read
+    every servo's configuration again)."""
+    sim.command("unplug", port="servo")
+    cycles(io, 2)
+    sim.command("replug", port="servo")
+    deadline = time.monotonic() + 5.0
+    while not cycles(io, period=0.01).reconnected:
+        assert time.monotonic() < deadline, f"no reconnect: {io.stats.last_error}"
+        time.sleep(0.01)
+
+
+def test_the_trip_rule_follows_the_newest_status_byte_and_each_servos_unload_condition(
+        rig: tuple[HardwareSim, HandIO]) -> None:
     sim, io = rig
     present = {j.name: j.position for j in cycles(io).joints}
+    finger_1 = {"finger_1": present["finger_1"]}
     sim.command("servo_error_bits", id=5, set=int(ErrorBit.OVERLOAD | ErrorBit.OVERHEAT))
     sim.command("servo_error_bits", id=6, set=int(ErrorBit.OVERLOAD))
-    assert io.set_targets({"finger_1": present["finger_1"]})  # not read yet: accepted
+    assert io.set_targets(finger_1)  # not read yet: accepted
     cycles(io)
     with pytest.raises(GoalRejectedError,
-                       match="overload on finger_2 and finger_3: their overload protection "
-                             "turned their torque off, so the finger group is held; free them"):
-        io.set_targets({"finger_1": present["finger_1"]})
+                       match="overheat, overload on finger_2 and finger_3: their protection "
+                             "turned their torque off, so the finger group is held; let them "
+                             "cool, free them, then call torque_enable"):
+        io.set_targets(finger_1)
     assert io.set_targets({"palm_1": present["palm_1"]})
     sim.command("servo_error_bits", id=5, clear=int(ErrorBit.OVERLOAD))  # overheat stays
     sim.command("servo_error_bits", id=6, clear=0xFF)
     cycles(io)
-    assert io.set_targets({"finger_1": present["finger_1"]})
-    assert io.commands.get("refused: overload") == 1
+    with pytest.raises(GoalRejectedError, match="^overheat on finger_2: .*; let it cool, then "
+                                                "call torque_enable$"):
+        io.set_targets(finger_1)  # overheat is in the factory unload condition (0x2C)
+    # A servo whose unload condition leaves overheat out keeps its torque when hot: read at
+    # the next connect, its overheat bit no longer holds the group.
+    sim.command("servo_set_register", id=5, address=STS.UNLOAD_CONDITION.address,
+                value=int(ErrorBit.OVERLOAD))
+    reconnect(sim, io)
+    assert io.unload_condition(5) == ErrorBit.OVERLOAD and io.unload_condition(4) == 0x2C
+    assert io.bus is not None and io.bus.status_byte(5) & ErrorBit.OVERHEAT
+    assert io.set_targets(finger_1)
+    assert io.commands.get("refused: tripped") == 2
 
 
 def finger_goals(sim: HardwareSim, since: float) -> list[Any]:

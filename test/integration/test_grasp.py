@@ -319,6 +319,7 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
     driver_status = f"{names.DEFAULT_NAMESPACE}/{names.DRIVER_NODE}: servo palm_1"
     commands_status = f"{names.DEFAULT_NAMESPACE}/{names.DRIVER_NODE}: commands"
     seen: list[str] = []
+    unload: list[str | None] = []  # the servo's unload condition, as the driver read it
     counts: list[tuple[float, dict[str, int]]] = []  # (received, the driver's counters)
     heights: list[float] = []
 
@@ -326,6 +327,7 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
         for st in m.status:
             if st.name == driver_status and st.level == DiagnosticStatus.ERROR:
                 seen.append(st.message)
+                unload.append({v.key: v.value for v in st.values}.get("unload_condition"))
             elif st.name == commands_status:
                 counts.append((time.monotonic(), {v.key: int(v.value) for v in st.values}))
 
@@ -351,19 +353,20 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
         # /diagnostics says so on the servo, with the remedy
         wait_for(lambda: any("overload" in m and "torque_enable" in m for m in seen), 10,
                  f"{driver_status} ERROR with overload and its remedy (seen {seen[-1:]})")
+        assert unload[-1] == "0x2C"  # the factory's: overheat, over-current, overload
         # a palm command now is refused by the driver, with the servo and the remedy, and
         # nothing of it reaches the bus
         mark = time.monotonic()
-        refused = counts[-1][1]["refused: overload"]
+        refused = counts[-1][1]["refused: tripped"]
 
         def palm_command_refused() -> bool:
             height_pub.publish(Float64(data=height))
             time.sleep(0.2)
-            return counts[-1][1]["refused: overload"] > refused
+            return counts[-1][1]["refused: tripped"] > refused
 
         wait_for(palm_command_refused, 10, "the driver counting a palm command as "
-                 f"'refused: overload' (now {counts[-1][1]})")
-        refusal = ("overload on palm_1: its overload protection turned its torque off, so the "
+                 f"'refused: tripped' (now {counts[-1][1]})")
+        refusal = ("overload on palm_1: its protection turned its torque off, so the "
                    "palm group is held; free it, then call torque_enable")
         driver_log = stack.procs[0].log_text()
         assert refusal in driver_log, driver_log[-2000:]
@@ -388,7 +391,7 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
         assert not reply.success
         assert "palm_1 servo error 0x20 (overload)" in reply.message, reply.message
         assert "torque_enable" in reply.message, reply.message
-        refused = driver_counts_since(counts, time.monotonic() + 0.3)["refused: overload"]
+        refused = driver_counts_since(counts, time.monotonic() + 0.3)["refused: tripped"]
         reply = call_service(stack.torque, SetBool.Request(data=True), "torque_enable")
         assert reply.success, reply.message
         assert stack.control("servo_state", id=palm_1)[0]["status"] & OVERLOAD == 0
@@ -403,7 +406,7 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
 
         wait_for(palm_command_written, 10, "palm goals on the bus after torque_enable")
         after = driver_counts_since(counts, time.monotonic() + 0.3)
-        assert after["refused: overload"] == refused, after  # none refused after torque_enable
+        assert after["refused: tripped"] == refused, after  # none refused after torque_enable
     finally:
         for sub in subs:
             stack.node.destroy_subscription(sub)

@@ -186,6 +186,28 @@ def test_stall_against_external_torque_then_overload() -> None:
     assert sim.servo(1).status_byte == 0
 
 
+@pytest.mark.parametrize(("unload", "unloads"), [(0x2C, True), (0x20, False)])
+def test_an_overheated_servo_unloads_when_its_unload_condition_says_so(
+        unload: int, unloads: bool) -> None:
+    """Overheat cuts torque only when the unload condition (19) has its bit; torque enabled
+    while the servo is still hot goes off again, and stays on once it has cooled."""
+    sim, link = make(register_overrides={1: {STS.UNLOAD_CONDITION.address: unload}})
+    t = run(sim, 0.0, 0.001)
+    sim.on_receive(codec.write(1, 40, b"\x01"), t)
+    servo = sim.servo(1)
+    servo.temperature = servo.ambient_c = 75.0  # above max_temperature (70 degC)
+    t = run(sim, t, 0.01)
+    assert servo.status_byte & ErrorBit.OVERHEAT
+    assert sim.torque_enabled(1) is not unloads
+    sim.on_receive(codec.write(1, 40, b"\x01"), t)
+    t = run(sim, t, 0.01)
+    assert sim.torque_enabled(1) is not unloads
+    servo.temperature = servo.ambient_c = 40.0
+    sim.on_receive(codec.write(1, 40, b"\x01"), t)
+    t = run(sim, t, 0.01)
+    assert servo.status_byte == 0 and sim.torque_enabled(1)
+
+
 def test_fault_injection() -> None:
     sim, link = make(seed=3)
     sim.drop_replies(count=2)

@@ -67,6 +67,7 @@ from bricard_hand_msgs_py.params import Param, declare_all
 from bricard_hand_msgs_py.runtime import run_node
 from bricard_hand_msgs_py.serialized import SerializedTemplate, set_force_z, set_joint_arrays
 
+from . import servo_trips
 from .controller_interface import (
     BusCycle,
     FingertipSample,
@@ -75,7 +76,7 @@ from .controller_interface import (
     ServoReading,
 )
 from .errors import HandError
-from .feetech.control_table import STS3215, ErrorBit, error_names
+from .feetech.control_table import STS3215, error_names
 from .hand_config import GoalRejectedError, HandConfig
 from .hand_io import HandIO, HandIOSettings
 from .palm_state import PalmEstimator
@@ -182,7 +183,7 @@ class DriverNode(LifecycleNode):
         self.commands = CommandCounter(
             refused=(reasons.EMPTY, reasons.WRONG_LENGTH, reasons.UNKNOWN_NAME,
                      reasons.REPEATED_NAME, reasons.NOT_FINITE, reasons.OUT_OF_RANGE,
-                     reasons.TORQUE_OFF, reasons.FEEDBACK_LOST, reasons.OVERLOAD,
+                     reasons.TORQUE_OFF, reasons.FEEDBACK_LOST, reasons.TRIPPED,
                      reasons.NOT_ACTIVE),
             dropped=(reasons.LINK_DOWN, reasons.STOPPED),
         )
@@ -667,13 +668,15 @@ class DriverNode(LifecycleNode):
             stat.add("voltage_v", reading.voltage)
             stat.add("temperature_c", reading.temperature)
             stat.add("error_byte", f"0x{reading.error:02X}")
+            stat.add("unload_condition", f"0x{self.io.unload_condition(servo_id):02X}")
             if name in self.io.stats.lost_servos:
                 stat.summary(ERROR, "feedback lost: holding")
             elif reading.error:
                 message = "servo error: " + ", ".join(error_names(reading.error))
-                if reading.error & ErrorBit.OVERLOAD:
-                    message += ("; an overload trip turns its torque off: free the servo, "
-                                "then call torque_enable")
+                tripping = reading.error & self.io.unload_condition(servo_id)
+                if tripping:
+                    message += (f"; its {servo_trips.bit_names(tripping)} protection turns its "
+                                f"torque off: {servo_trips.remedy(tripping)}")
                 stat.summary(ERROR, message)
             elif not reading.fresh:
                 stat.summary(WARN, "missed the last read")

@@ -14,13 +14,15 @@ driver promises:
   (the bus went away, the group was held, a stop came first); ``on_drop`` hears of drops;
 - a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held:
   goals for any servo of that group are refused until it answers again;
-- so is the group of a servo that tripped its overload protection (which turned its torque
-  off): the cycle that reads the overload bit holds that group where it is, and while the
-  newest status byte from any servo of a group has the bit, goals for that group are refused
-  with the servo's name and the remedy (free it, then call torque_enable); the other group's
-  goals are still written.  Re-enabling torque clears the trip, and the status byte of the
-  torque write's acknowledgement (or of the next read) without the bit lets the group's
-  goals through again;
+- so is the group of a servo whose protection tripped (a status bit that is also in the
+  servo's own unload condition, register 19, read at connect: overheat, over-current and
+  overload from the factory; the servo has turned its torque off): the cycle that reads the
+  bit holds that group where it is, and while the newest status byte from any servo of a
+  group has a tripping bit, goals for that group are refused with the servo's name and the
+  remedy (free it or let it cool, then call torque_enable); the other group's goals are
+  still written.  Re-enabling torque clears the trip, and the status byte of the torque
+  write's acknowledgement (or of the next read) without the bit lets the group's goals
+  through again;
 - a hold (stop, a lost or tripped servo's group, a reconnect) is the measured position
   clamped into the configured limits, so a servo forced past a limit is held at the limit,
   never beyond it;
@@ -39,16 +41,17 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from bricard_hand_msgs_py import commands as reasons
 from bricard_hand_msgs_py.commands import CommandCounter
 
+from . import servo_trips
 from .errors import ConfigurationError, HandError, HandTimeoutError, TransportError
 from .feetech.bus import FeetechBus, Miss, ServoState
-from .feetech.control_table import STS3215, ErrorBit
+from .feetech.control_table import STS3215
 from .feetech.units import rad_to_ticks
 from .hand_config import GoalRejectedError, HandConfig
 from .sensor.calibration import CalibrationConfig, TareResult
@@ -140,7 +143,10 @@ class HandIO:
         self._readings: dict[int, JointReading] = {}
         self._goals: dict[int, int] = {}
         self._servo_connected = False
-        self._tripped_ids: frozenset[int] = frozenset()  # overload bit in the last cycle
+        self._tripped_ids: frozenset[int] = frozenset()  # a tripping bit in the last cycle
+        #: each servo's unload condition (register 19, read at connect): the status bits
+        #: that turn its torque off
+        self._unload: dict[int, int] = {}
         self._next_reconnect = 0.0
         self._last_sample: ForceSample | None = None  # the newest fingertip sample (tare)
         self._names = {s.servo_id: s.name for s in hand.servos}
@@ -203,6 +209,7 @@ class HandIO:
 
     def _check_bus(self, bus: FeetechBus) -> None:
         infos = bus.connect(self.hand.ids)
+        self._unload = {sid: info.unload_condition for sid, info in infos.items()}
         problems = []
         for spec in self.hand.servos:
             info = infos[spec.servo_id]
@@ -305,7 +312,7 @@ class HandIO:
         """Validate and write goal angles [rad] by servo name now; returns the goals accepted.
 
         Raises :class:`GoalRejectedError` (nothing written) for limits, unknown names, a relaxed or
-        disconnected hand, or a group held by a servo whose feedback is lost or whose overload
+        disconnected hand, or a group held by a servo whose feedback is lost or whose
         protection tripped (:meth:`_held`).  If the bus cycle is in the middle
         of its read (it holds the servo lock for a SYNC READ, longer when it retries a late
         reply), the goals are handed to it and written the moment the read ends, checked
@@ -361,8 +368,8 @@ class HandIO:
         """Which of ``groups`` are held, and the refusal for their goals; None if none is.
 
         A group is held while one of its servos has lost feedback (``feedback lost``), or
-        while the newest status byte from one of its servos has the overload bit
-        (``overload``): that servo's overload protection has turned its torque off, and the
+        while the newest status byte from one of its servos has a tripping bit (``tripped``,
+        :meth:`tripping_bits`): that servo's protection has turned its torque off, and the
         others of its group must not move against a limp one (the three palm cables close
         one linkage).  Both are named when both hold groups; the reason is then the loss's.
         """
@@ -376,31 +383,48 @@ class HandIO:
             parts.append(f"no feedback from {lost}: the {'/'.join(sorted(lost_groups))} group "
                          "is held")
         if tripped:
-            who = [self._names[i] for i in tripped]
-            one = len(who) == 1
-            names_text = who[0] if one else ", ".join(who[:-1]) + " and " + who[-1]
-            held_text = "/".join(sorted({self._groups[i] for i in tripped}))
-            parts.append(f"overload on {names_text}: {'its' if one else 'their'} overload "
-                         f"protection turned {'its' if one else 'their'} torque off, so the "
-                         f"{held_text} group is held; free {'it' if one else 'them'}, then call "
-                         "torque_enable")
-        reason = reasons.FEEDBACK_LOST if lost_groups else reasons.OVERLOAD
+            parts.append(self._trip_text(tripped))
+        reason = reasons.FEEDBACK_LOST if lost_groups else reasons.TRIPPED
         held_groups = lost_groups | {self._groups[i] for i in tripped}
         return held_groups, GoalRejectedError("; ".join(parts), reason)
+
+    def _trip_text(self, tripped: Sequence[int]) -> str:
+        """``"overload on palm_1: its protection turned its torque off, so the palm group is
+        held; free it, then call torque_enable"``."""
+        who = [self._names[i] for i in tripped]
+        bits = 0
+        for i in tripped:
+            bits |= self.tripping_bits(i)
+        one = len(who) == 1
+        names_text = who[0] if one else ", ".join(who[:-1]) + " and " + who[-1]
+        held_text = "/".join(sorted({self._groups[i] for i in tripped}))
+        its = "its" if one else "their"
+        return (f"{servo_trips.bit_names(bits)} on {names_text}: {its} protection turned "
+                f"{its} torque off, so the {held_text} group is held; "
+                f"{servo_trips.remedy(bits, plural=not one)}")
+
+    def tripping_bits(self, servo_id: int) -> int:
+        """The bits of ``servo_id``'s newest status byte (:meth:`FeetechBus.status_byte`: the
+        cycle's read, or the acknowledgement of a write such as torque_enable's) that are in
+        its unload condition: while any is set, its torque is off (0 before connect)."""
+        bus = self.bus
+        if bus is None:
+            return 0
+        return bus.status_byte(servo_id) & self.unload_condition(servo_id)
+
+    def unload_condition(self, servo_id: int) -> int:
+        """The status bits that turn ``servo_id``'s torque off, as read at connect."""
+        return self._unload.get(servo_id, servo_trips.FACTORY_UNLOAD_CONDITION)
 
     def _lost_groups(self) -> set[str]:
         """The servo groups held because one of their servos lost feedback."""
         return {self._groups[i] for i, n in self._names.items() if n in self.stats.lost_servos}
 
     def _tripped(self, groups: set[str]) -> list[int]:
-        """The servos of ``groups`` whose newest status byte (:meth:`FeetechBus.status_byte`:
-        the cycle's read, or the acknowledgement of a write such as torque_enable's) has the
-        overload bit, group by group."""
-        bus = self.bus
-        if bus is None or not groups:
+        """The servos of ``groups`` with a tripping bit, group by group."""
+        if self.bus is None or not groups:
             return []
-        return [i for g in sorted(groups) for i in self._group_ids[g]
-                if bus.status_byte(i) & ErrorBit.OVERLOAD]
+        return [i for g in sorted(groups) for i in self._group_ids[g] if self.tripping_bits(i)]
 
     def _take_pending(self) -> tuple[dict[int, int], int]:
         """The goals handed over during the read that may still be written, and how many
@@ -627,22 +651,25 @@ class HandIO:
                 self.stats.lost_servos.discard(name)
 
     def _check_trips(self) -> None:
-        """A servo whose newest status byte has newly the overload bit holds its group.
+        """A servo whose newest status byte has newly a tripping bit holds its group.
 
-        Its overload protection has turned its torque off: the group (the tripped servo
-        too, in case its torque stayed on) is held at the measured positions, clamped, so
-        that none of them goes on towards an older goal against a limp one; its goals are
-        refused from here on (:meth:`_held`)."""
+        Its protection has turned its torque off: the group (the tripped servo too, in case
+        its torque stayed on) is held at the measured positions, clamped, so that none of
+        them goes on towards an older goal against a limp one; its goals are refused from
+        here on (:meth:`_held`)."""
         bus = self.bus
         assert bus is not None
-        tripped = frozenset(i for i in self.hand.ids if bus.status_byte(i) & ErrorBit.OVERLOAD)
+        tripped = frozenset(i for i in self.hand.ids if self.tripping_bits(i))
         new = tripped - self._tripped_ids
         self._tripped_ids = tripped
         if not new:
             return
         groups = {self._groups[i] for i in new}
+        bits = 0
+        for i in new:
+            bits |= self.tripping_bits(i)
         self.stats.last_error = (
-            "overload on " + ", ".join(self._names[i] for i in sorted(new))
+            f"{servo_trips.bit_names(bits)} on " + ", ".join(self._names[i] for i in sorted(new))
             + f": the {'/'.join(sorted(groups))} group is held")
         hold = self._hold({
             i: t for i, t in self._present_ticks().items() if self._groups[i] in groups

@@ -36,6 +36,7 @@ from ..errors import (
     ProtocolError,
     TransportError,
 )
+from ..servo_trips import FACTORY_UNLOAD_CONDITION
 from . import codec
 from .bus_setup import BusSetupOperations
 from .codec import Instruction, StatusPacket
@@ -126,6 +127,7 @@ class ServoInfo:
     return_delay: int  # raw, 2 us units (unconfirmed on STS)
     response_status_level: int
     lock: int
+    unload_condition: int  # the status bits that turn its torque off (register 19)
 
     @property
     def multi_turn(self) -> bool:
@@ -640,6 +642,8 @@ class FeetechBus(BusSetupOperations):
             return_delay=block[STS.RETURN_DELAY.address],
             response_status_level=block[STS.RESPONSE_STATUS_LEVEL.address],
             lock=lock,
+            unload_condition=block[STS.UNLOAD_CONDITION.address]
+            if self.series is STS_SERIES else FACTORY_UNLOAD_CONDITION,
         )
 
     def connect(self, expected_ids: Sequence[int]) -> dict[int, ServoInfo]:
@@ -647,7 +651,8 @@ class FeetechBus(BusSetupOperations):
 
         Per expected servo: exactly one reply to a PING (two replies or garbled bytes mean a
         duplicate ID), then firmware, model, byte order (2), phase (18), mode (33), angle
-        limits (9/11), offset (31), return delay (7), status level (8), lock (55).
+        limits (9/11), offset (31), return delay (7), status level (8), lock (55); and the
+        unload condition (19), which says which faults turn its torque off.
         """
         if len(set(expected_ids)) != len(expected_ids):
             raise ConfigurationError(f"expected servo IDs repeat: {list(expected_ids)}")

@@ -29,6 +29,7 @@ from typing import Any, NamedTuple, TypeVar
 
 from bricard_hand_msgs_py import commands as reasons
 
+from .. import servo_trips
 from .params import GraspParams
 from .refusal import Reply
 
@@ -58,7 +59,6 @@ __all__ = [
     "ACTIVE_STATES",
     "ContactKind",
     "DORMANT_STATES",
-    "ERROR_BIT_NAMES",
     "FingerInput",
     "FingerMode",
     "FingerTrack",
@@ -93,15 +93,6 @@ _K_SOFTEN = 0.5  # a softer measurement moves the estimate this fraction of the 
 _SETTLED_LEAD_RAD = 0.004  # a settled finger's servo is within ~3 ticks of its goal
 _FINGERS = range(3)
 
-#: Feetech status byte bits (servo register 65 and every status packet's ERROR byte).
-ERROR_BIT_NAMES = {
-    0x01: "input voltage",
-    0x02: "angle sensor",
-    0x04: "overheat",
-    0x08: "over-current",
-    0x20: "overload",
-}
-OVERLOAD_BIT = 0x20
 
 
 class GraspState(StrEnum):
@@ -330,20 +321,14 @@ def _finite(x: float | None) -> bool:
     return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
 
 
-def _bits(bits: int) -> str:
-    names = [n for b, n in ERROR_BIT_NAMES.items() if bits & b]
-    other = bits & ~sum(ERROR_BIT_NAMES)
-    if other:
-        names.append(f"bits 0x{other:02X}")
-    return ", ".join(names)
-
-
 def _servo_error(servo: str, bits: int) -> str:
-    """The fault reason for a servo's error bits; an overload says how to clear it."""
-    reason = f"{servo} servo error 0x{bits:02X} ({_bits(bits)})"
-    if bits & OVERLOAD_BIT:
-        reason += ("; an overload trip turns its torque off: free it, then call "
-                   "torque_enable")
+    """The fault reason for a servo's error bits; a bit that trips a servo (in the factory
+    unload condition: the driver reads each servo's own) says how to clear it."""
+    reason = f"{servo} servo error 0x{bits:02X} ({servo_trips.bit_names(bits)})"
+    tripping = bits & servo_trips.FACTORY_UNLOAD_CONDITION
+    if tripping:
+        reason += (f"; its {servo_trips.bit_names(tripping)} protection turns its torque off: "
+                   f"{servo_trips.remedy(tripping)}")
     return reason
 
 

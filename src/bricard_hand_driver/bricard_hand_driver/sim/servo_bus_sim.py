@@ -12,7 +12,9 @@ Modelled as the wiki describes; choices where it is silent (marked [SIM] in
 write changes the working value but a reboot/power cycle restores the saved one; a goal
 outside the angle limits is clamped (and counted in :attr:`limit_violations`); overload
 (load above overload torque for the protection time) sets the overload bit and, when the
-unload condition has that bit, turns torque off; re-enabling torque clears it.
+unload condition has that bit, turns torque off; re-enabling torque clears it.  An
+overheat or an input voltage out of range turns torque off too when the unload condition
+has its bit, for as long as it lasts (torque enabled while it does goes off again).
 
 Servos sharing an ID (``servo_ids=(1, 1, ...)``, as they leave the factory) all act on a
 request to it and all answer, a few bit times apart: the replies collide on the line
@@ -459,6 +461,8 @@ class SimulatedServo:
         if self.temperature > mem[13]:
             errors |= ErrorBit.OVERHEAT
         self.model_errors = errors
+        if errors & mem[19] & (ErrorBit.OVERHEAT | ErrorBit.INPUT_VOLTAGE) and mem[40] in (1, 2):
+            mem[40] = 0  # unloaded (overload unloads in _check_overload)
 
     def _sync_present(self) -> None:
         self._present_dirty = False
