@@ -239,6 +239,7 @@ def run_lockstep(objects: list[str], modes: list[str], args: argparse.Namespace
     print(f"== lockstep: {len(objects)} objects x {len(modes)} palm modes x {args.trials} "
           "trial(s), on simulated time", flush=True)
     sim_s, t0 = 0.0, time.monotonic()
+    unfelt = 0  # trials lost to the controller with two fingers still pressing, off their pads
     for name in objects:
         for mode in modes:
             cell = cells.setdefault((name, mode), Cell())
@@ -250,10 +251,12 @@ def run_lockstep(objects: list[str], modes: list[str], args: argparse.Namespace
                 if r.snapshot is not None:
                     cell.snapshot = r.snapshot
                 cell.results.append((r.held, r.why))
+                unfelt += r.pressed_unfelt
                 print(f"  {name:<14} {mode:<6} #{k + 1} {'held' if r.held else 'FAIL':<4}  "
                       f"{r.why}", flush=True)
     wall = time.monotonic() - t0
-    return cells, {"sim_time_s": sim_s, "wall_s": wall, "speed": sim_s / wall if wall else 0.0}
+    return cells, {"sim_time_s": sim_s, "wall_s": wall, "speed": sim_s / wall if wall else 0.0,
+                   "lost_but_pressed": unfelt}
 
 
 def print_table(world: str, cells: dict[tuple[str, str], Cell], objects: list[str],
@@ -386,7 +389,9 @@ def main() -> int:
                   f"{stats.get('dropped_time_s', 0):.1f} s dropped")
         if world == "lockstep":
             print(f"[lockstep] {stats['sim_time_s']:.0f} s of simulated time in "
-                  f"{stats['wall_s']:.0f} s ({stats['speed']:.1f}x real time, one process)")
+                  f"{stats['wall_s']:.0f} s ({stats['speed']:.1f}x real time, one process); "
+                  f"{stats['lost_but_pressed']} trial(s) ended lost with two fingers still "
+                  "pressing the object off their pads")
     for sheet in sheets:
         print(f"contact sheet: {sheet}")
     head = worlds[0]

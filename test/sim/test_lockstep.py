@@ -116,6 +116,21 @@ def test_a_grasp_that_did_not_close_is_reported_without_a_protocol() -> None:
     assert {"holding", "empty", "lost"} == set(CLOSED_END_STATES)
 
 
+def test_a_lost_grasp_with_two_fingers_still_pressing_says_so() -> None:
+    """Lost to the controller (the pads feel nothing) while two fingers still press the
+    object off their pads: the trial's line says so, with each finger's contact force."""
+    protocol = {"done": True, "dropped": True, "dropped_phase": "lift", "dropped_at_s": 0.5}
+    pressed = TrialResult("cylinder", "open", "lost", "object lost while squeezing",
+                          held=False, protocol=protocol, contact_forces_n=(0.86, 0.85, 0.1))
+    assert pressed.pressed_unfelt
+    assert pressed.why.endswith("(the fingers still press it off their pads: "
+                                "0.86/0.85/0.10 N)")
+    for state, forces in (("lost", (0.86, 0.1, 0.0)), ("holding", (0.9, 0.9, 0.9))):
+        other = TrialResult("cylinder", "open", state, "", held=False, protocol=protocol,
+                            contact_forces_n=forces)
+        assert not other.pressed_unfelt and "off their pads" not in other.why
+
+
 def test_an_unknown_object_lists_the_catalogue() -> None:
     with pytest.raises(KeyError, match="known: sphere_160"):
         run_trial("teapot")

@@ -67,6 +67,10 @@ FINGER_IDS = (4, 5, 6)
 PALM_IDS = (1, 2, 3)
 END_STATES = ("holding", "empty", "lost", "fault", "idle")
 PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the object is placed
+#: A finger's contact force that a pad would feel as contact (the RP-C7.6-ST triggers at
+#: 0.29 N; the default contact threshold): pressed this hard by two fingers, an object the
+#: controller calls lost is still in the hand (:attr:`TrialResult.pressed_unfelt`).
+UNFELT_CONTACT_N = 0.3
 #: The grasp node's own step rates [Hz] (its parameters' defaults; ``config/sim.yaml`` may set
 #: them): on fingertip samples at most, and on its timer without samples.
 GRASP_NODE_DEFAULTS = {"sample_step_rate": 200.0, "step_rate": 100.0}
@@ -120,13 +124,26 @@ class TrialResult:
     protocol: dict[str, Any] = field(default_factory=dict)
     states: list[tuple[float, str]] = field(default_factory=list)
     forces_at_hold_n: tuple[float, ...] = (0.0, 0.0, 0.0)
+    #: each finger's contact force on the object when the grasp ended [N], wherever on the
+    #: finger it presses (the pads feel only what presses their sensing cap)
+    contact_forces_n: tuple[float, ...] = (0.0, 0.0, 0.0)
     sim_time_s: float = 0.0
     snapshot: dict[str, Any] | None = None  #: the world during the hold (for a picture)
+
+    @property
+    def pressed_unfelt(self) -> bool:
+        """The grasp ended ``lost`` with fingers still pressing the object where their pads
+        do not feel it (off the sensing cap): lost to the controller, not to the physics."""
+        return self.grasp_state == "lost" and sum(
+            f >= UNFELT_CONTACT_N for f in self.contact_forces_n) >= 2
 
     @property
     def why(self) -> str:
         ended = "" if self.grasp_state == "holding" else (
             f"; grasp ended {self.grasp_state}: {self.reason}")
+        if self.pressed_unfelt:
+            ended += (" (the fingers still press it off their pads: "
+                      + "/".join(f"{f:.2f}" for f in self.contact_forces_n) + " N)")
         if self.grasp_state not in CLOSED_END_STATES:
             return f"grasp ended {self.grasp_state}: {self.reason}"
         p = self.protocol
@@ -323,7 +340,8 @@ def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = Tr
     hand.run_until(lambda: len(hand.states) > start + 1 and hand.state in END_STATES,
                    grasp_timeout_s)
     result = TrialResult(obj, params.resolved_palm_mode(), hand.state, hand.last_reason,
-                         held=False)
+                         held=False,
+                         contact_forces_n=tuple(hand.world.contact_forces()[0]))
     # The paper lifts the hand once the fingers have closed, and only the physics says whether
     # the object comes along: the protocol runs after any end with the fingers closed.
     if hand.state in CLOSED_END_STATES:
