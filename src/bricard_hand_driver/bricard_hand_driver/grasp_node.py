@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -65,8 +64,9 @@ from .feetech.units import rad_to_ticks
 from .grasp import GraspController, GraspParams, Refusal, Reply
 from .grasp import gripper_command as gc
 from .grasp.input_tracker import InputTracker
-from .grasp.machine import ACTIVE_STATES, DORMANT_STATES
+from .grasp.machine import DORMANT_STATES
 from .grasp.params import ALIASES, PARAM_SPECS
+from .grasp.step_schedule import StepSchedule
 
 if TYPE_CHECKING:
     from rclpy.action.server import ServerGoalHandle
@@ -141,8 +141,6 @@ class GraspNode(Node):
                               for group in (names.FINGER_SERVOS, names.PALM_SERVOS)
                               for i, n in enumerate(group)}
         self._palm_index = {n: i for i, n in enumerate(names.PALM_SERVOS)}  # unprefixed
-        self._sample_interval = 1.0 / float(own["sample_step_rate"])
-        self._last_step = -math.inf
         self.params = self._to_grasp_params(values)  # the defaults/YAML must be valid
         self._lock = threading.Lock()
         self.controller = GraspController(self.params, time.monotonic())
@@ -151,7 +149,6 @@ class GraspNode(Node):
         self.inputs = InputTracker()
         self._state = ""
 
-        self._sent_ticks: list[int | None] = [None] * n  # the last goal sent per finger, ticks
         self._targets_pub = self.create_publisher(JointState, names.SERVO_TARGETS, qos.COMMAND)
         # Where finger goals go and whether anyone takes them: the topic, or a driver in this
         # process (attach_to_driver).
@@ -193,8 +190,10 @@ class GraspNode(Node):
         self.create_service(Trigger, names.RELEASE, self._on_release)
         self.create_service(Trigger, names.GRASP_STOP, self._on_stop)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._timer_period = 1.0 / own["step_rate"]
-        self._timer = self.create_timer(self._timer_period, self._on_timer)
+        # When the machine steps and which goals a step sends: the rules the lockstep shares
+        self._schedule = StepSchedule(1.0 / float(own["sample_step_rate"]),
+                                      1.0 / own["step_rate"], rad_to_ticks, n)
+        self._timer = self.create_timer(self._schedule.timer_period, self._on_timer)
         self._timer.cancel()  # runs while readings are taken
         self._add_command_diagnostics(float(own["diagnostics_rate"]))
         self._publish_state(self.controller.state.value, "started")
@@ -258,11 +257,9 @@ class GraspNode(Node):
                 driver.deactivate_controller(self)
 
     def _forget_readings(self) -> None:
-        n = len(names.FINGER_SERVOS)
         # attached, the error bits come with every cycle: forgotten with the readings
         self.inputs.forget(errors=self._driver is not None)
-        self._sent_ticks = [None] * n
-        self._last_step = -math.inf
+        self._schedule.forget()
         self.controller.forget_readings()
 
     def _publish_targets(self, servo_names: list[str], angles: list[float]) -> None:
@@ -375,11 +372,11 @@ class GraspNode(Node):
             threshold = self.controller.machine.params.contact_threshold_n
             arrival = time.monotonic()
             touch = self.inputs.add_forces(forces, arrival, threshold)
-            due = self.inputs.sample_complete and (
-                arrival - self._last_step >= self._sample_interval
-            )
-        if (due or touch) and self.controller.state in ACTIVE_STATES:
-            self._step()  # idle, empty, lost, fault: the timer's steps are enough
+            # idle, empty, lost, fault: the timer's steps are enough
+            steps = self._schedule.sample_steps(arrival, complete=self.inputs.sample_complete,
+                                                touch=touch, state=self.controller.state)
+        if steps:
+            self._step()
 
     def _on_joints(self, msg: JointState) -> None:
         if not self._listening:
@@ -455,26 +452,19 @@ class GraspNode(Node):
         """Step when no sample has stepped the machine for a timer period: while samples
         come they step it, and a timer step beside them would only contend for the lock
         that a contact's step needs at once."""
-        if time.monotonic() - self._last_step >= self._timer_period:
+        if self._schedule.timer_steps(time.monotonic()):
             self._step()
 
     def _step(self) -> None:
         with self._lock:
             now = time.monotonic()
-            self._last_step = now
             commands = self.controller.step(self.inputs.take_inputs(now), now)
-            if commands.state != self._state:
-                self._sent_ticks = [None] * len(names.FINGER_SERVOS)  # new state: all go out
             # Sent under the lock: steps run on two threads when attached to the driver (its
             # sensor thread, this node's executor), and a goal must never overtake a newer one.
             # A goal in the same servo step as the last one sent is not sent again: stepping
             # on every 1 kHz sample, a closing ramp moves less than a step per sample.
-            goals = []
-            for i, (n, g) in enumerate(zip(names.FINGER_SERVOS, commands.finger_goals,
-                                           strict=True)):
-                if g is not None and rad_to_ticks(g) != self._sent_ticks[i]:
-                    self._sent_ticks[i] = rad_to_ticks(g)
-                    goals.append((n, g))
+            goals = [(names.FINGER_SERVOS[i], g) for i, g in
+                     self._schedule.stepped(now, commands.state, commands.finger_goals)]
             if goals:
                 self._send_targets([n for n, _ in goals], [g for _, g in goals])
             if commands.palm_mode is not None:

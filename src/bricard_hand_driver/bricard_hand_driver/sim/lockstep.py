@@ -18,14 +18,15 @@ What stands in for the stack's wiring, and how it differs:
 - the driver's bus cycle: every cycle (``cycle_rate``, 200 Hz) each finger servo's present
   angle, load and status byte, the palm servos' status bytes and the palm height;
 - the grasp node: both reach the controller through the node's own
-  :class:`~..grasp.input_tracker.InputTracker`, and the controller steps as the node steps
-  it: on a board sample once every fingertip has a new one, at most at ``sample_step_rate``,
-  and at once on a force crossing the contact threshold; on its timer (``step_rate``) when no
-  sample stepped it for a timer period; only while a grasp or a release runs (not in the
-  dormant states); a finger goal goes out only when its servo step changes;
+  :class:`~..grasp.input_tracker.InputTracker`, and the controller steps by the node's own
+  :class:`~..grasp.step_schedule.StepSchedule`: on a board sample once every fingertip has a
+  new one, at most at ``sample_step_rate``, and at once on a force crossing the contact
+  threshold; on its timer (``step_rate``) when no sample stepped it for a timer period; only
+  while a grasp or a release runs (not in the dormant states); a finger goal goes out only
+  when its servo step changes;
 - the kinematics node: a palm mode becomes the three palm servo goals through its own
   ``PalmWorkspace`` (its presets, margin and inverse solution);
-- finger goals are clamped to the driver's servo limits, as the driver clamps them.
+- finger goals are kept inside the driver's servo limits (the driver refuses one outside).
 
 The clock is a count of 1 ms bus ticks (``t = n * BUS_TICK_S``), and every schedule above
 counts ticks, so a period does not drift with the rounding of a sum.
@@ -36,7 +37,6 @@ directory, as for the stacks).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +53,8 @@ from ..feetech.control_table import STS
 from ..feetech.units import rad_to_ticks, ticks_to_rad
 from ..grasp import GraspController, GraspParams
 from ..grasp.input_tracker import InputTracker
-from ..grasp.machine import ACTIVE_STATES, CLOSED_END_STATES, DORMANT_STATES
+from ..grasp.machine import CLOSED_END_STATES, DORMANT_STATES
+from ..grasp.step_schedule import StepSchedule
 from ..sensor.calibration import CalibrationConfig, Calibrator
 from ..sensor.fsr_model import DEFAULT_FINGERTIPS, Divider, FsrModel
 from ..stack.processes import workspace_root
@@ -207,9 +208,10 @@ class LockstepHand:
         self._cycle_ticks = _ticks(config.cycle_s)
         self._sample_step_ticks = _ticks(config.sample_step_s)
         self._timer_ticks = _ticks(config.timer_step_s)
-        self._last_step = -self._timer_ticks  # the tick of the last step
+        # the grasp node's stepping rules, on whole ticks
+        self.schedule = StepSchedule(self._sample_step_ticks, self._timer_ticks, rad_to_ticks,
+                                     len(FINGER_IDS))
         self._listening = False  # as the grasp node: readings and steps only while active
-        self._sent_ticks: list[int | None] = [None] * len(FINGER_IDS)
         self._sampled_forces = (0.0, 0.0, 0.0)
         self.states: list[tuple[float, str]] = []
         self.last_reason = ""
@@ -243,7 +245,7 @@ class LockstepHand:
                 if self.tick % self._cycle_ticks == 0:
                     self._bus_cycle(t)
                 if (self._listening and self.tick % self._timer_ticks == 0
-                        and self.tick - self._last_step >= self._timer_ticks):
+                        and self.schedule.timer_steps(self.tick)):
                     self._step()
             self._sampled_forces = self.pads.forces
 
@@ -253,16 +255,14 @@ class LockstepHand:
         self._listening = True
         self.inputs.forget(errors=True)  # attached: the error bits come with every cycle
         self.controller.forget_readings()
-        self._sent_ticks = [None] * len(FINGER_IDS)
-        self._last_step = -self._timer_ticks
+        self.schedule.forget()
 
     def _board_sample(self, t: float) -> None:
         forces = self.readings.read(t, self._sampled_forces)
         touch = self.inputs.add_forces([(i, f, t) for i, f in enumerate(forces)], t,
                                        self.controller.machine.params.contact_threshold_n)
-        due = (self.inputs.sample_complete
-               and self.tick - self._last_step >= self._sample_step_ticks)
-        if (due or touch) and self.controller.state in ACTIVE_STATES:
+        if self.schedule.sample_steps(self.tick, complete=self.inputs.sample_complete,
+                                      touch=touch, state=self.controller.state):
             self._step()
 
     def _bus_cycle(self, t: float) -> None:
@@ -279,19 +279,13 @@ class LockstepHand:
         self.inputs.set_palm_height(self.world.palm_shape()[2])
 
     def _step(self) -> None:
-        self._last_step = self.tick
         cmd = self.controller.step(self.inputs.take_inputs(self.t), self.t)
-        new_state = not self.states or self.states[-1][1] != cmd.state
-        if new_state:
-            self._sent_ticks = [None] * len(FINGER_IDS)  # new state: all go out
+        if not self.states or self.states[-1][1] != cmd.state:
             self.states.append((self.t, cmd.state))
-        for i, (sid, goal, (low, high)) in enumerate(zip(
-                FINGER_IDS, cmd.finger_goals, self.config.finger_limits_rad, strict=True)):
-            if goal is not None and math.isfinite(goal):
-                ticks = rad_to_ticks(min(max(goal, low), high))
-                if ticks != self._sent_ticks[i]:
-                    self._sent_ticks[i] = ticks
-                    self.bus.servo(sid).set_goal_register(ticks)
+        for i, goal in self.schedule.stepped(self.tick, cmd.state, cmd.finger_goals):
+            low, high = self.config.finger_limits_rad[i]
+            self.bus.servo(FINGER_IDS[i]).set_goal_register(rad_to_ticks(min(max(goal, low),
+                                                                              high)))
         if cmd.palm_mode is not None:
             self.set_palm(cmd.palm_mode)
         if cmd.reason:
