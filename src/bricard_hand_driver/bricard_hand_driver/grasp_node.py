@@ -66,7 +66,7 @@ from .grasp import gripper_command as gc
 from .grasp.input_tracker import InputTracker
 from .grasp.machine import DORMANT_STATES
 from .grasp.params import ALIASES, PARAM_SPECS
-from .grasp.step_schedule import StepSchedule
+from .grasp.step_schedule import SAMPLE_STEP_RATE_HZ, STEP_RATE_HZ, StepSchedule
 
 if TYPE_CHECKING:
     from rclpy.action.server import ServerGoalHandle
@@ -84,9 +84,11 @@ else:
     NO_GRIPPER_ACTION = ""
 
 NODE_PARAMS = [
-    Param("step_rate", 100.0, "grasp machine step rate without new samples [Hz]", 10.0, 1000.0),
-    Param("sample_step_rate", 200.0, "highest step rate on new fingertip samples [Hz]; a force "
-          "crossing the contact threshold is stepped at once", 10.0, 2000.0),
+    Param("step_rate", STEP_RATE_HZ, "grasp machine step rate without new samples [Hz]", 10.0,
+          1000.0),
+    Param("sample_step_rate", SAMPLE_STEP_RATE_HZ, "highest step rate on new fingertip "
+          "samples [Hz]; a force crossing the contact threshold is stepped at once", 10.0,
+          2000.0),
     Param("stall_torque", STS3215.stall_torque_nm,
           "servo torque at full load, for effort -> load [N m]", 0.1, 100.0),
     # gripper_cmd

@@ -22,6 +22,11 @@ from collections.abc import Callable, Sequence
 
 from .machine import ACTIVE_STATES
 
+#: The grasp node's step rates [Hz], its parameters' defaults: on fingertip samples at most
+#: (``sample_step_rate``), and on its timer without samples (``step_rate``).
+SAMPLE_STEP_RATE_HZ = 200.0
+STEP_RATE_HZ = 100.0
+
 
 class StepSchedule:
     """The stepping rules of one grasp controller (see the module)."""

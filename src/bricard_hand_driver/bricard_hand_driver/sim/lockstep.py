@@ -54,7 +54,7 @@ from ..feetech.units import rad_to_ticks, ticks_to_rad
 from ..grasp import GraspController, GraspParams
 from ..grasp.input_tracker import InputTracker
 from ..grasp.machine import CLOSED_END_STATES, DORMANT_STATES
-from ..grasp.step_schedule import StepSchedule
+from ..grasp.step_schedule import SAMPLE_STEP_RATE_HZ, STEP_RATE_HZ, StepSchedule
 from ..sensor.calibration import CalibrationConfig, Calibrator
 from ..sensor.fsr_model import DEFAULT_FINGERTIPS, Divider, FsrModel
 from ..stack.processes import workspace_root
@@ -74,7 +74,7 @@ PALM_SETTLE_S = 2.0  #: time given to the palm to reach its mode before the obje
 UNFELT_CONTACT_N = 0.3
 #: The grasp node's own step rates [Hz] (its parameters' defaults; ``config/sim.yaml`` may set
 #: them): on fingertip samples at most, and on its timer without samples.
-GRASP_NODE_DEFAULTS = {"sample_step_rate": 200.0, "step_rate": 100.0}
+GRASP_NODE_DEFAULTS = {"sample_step_rate": SAMPLE_STEP_RATE_HZ, "step_rate": STEP_RATE_HZ}
 
 
 @dataclass(frozen=True)
