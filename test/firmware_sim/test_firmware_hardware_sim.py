@@ -20,13 +20,16 @@ from bricard_hand_driver.sim.firmware_board import HARNESS_ENV
 from bricard_hand_driver.sim.hardware_sim import HardwareSim
 
 
-def mean_forces(link: SensorLink, seconds: float) -> list[float]:
+def mean_forces(link: SensorLink, samples: int, timeout_s: float = 20.0) -> list[float]:
+    """Each channel's mean force over the last half of the next ``samples`` samples.  A
+    count, not a time window: the emulated AVR runs slower than real time on a loaded host
+    (the firmware's rate is the emulator tests' and the benches' business)."""
     got = []
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+    deadline = time.monotonic() + timeout_s
+    while len(got) < samples:
+        assert time.monotonic() < deadline, f"{len(got)} of {samples} samples in {timeout_s} s"
         link.wait_readable(0.02)
         got += link.poll(time.monotonic())
-    assert len(got) > seconds * p.DEFAULT_RATE_HZ * 0.5
     tail = got[len(got) // 2 :]
     return [sum(s.forces_n[ch] for s in tail) / len(tail) for ch in range(p.N_CHANNELS)]
 
@@ -44,7 +47,7 @@ def test_hardware_sim_serves_the_sensor_port_from_the_firmware(
             info = link.connect(timeout_s=3.0)
             assert info.firmware_version == p.FIRMWARE_VERSION
             sim.command("sensor_set_forces", forces=[2.0, 4.0, 6.0])
-            for f, want in zip(mean_forces(link, 0.4), (2.0, 4.0, 6.0), strict=True):
+            for f, want in zip(mean_forces(link, 200), (2.0, 4.0, 6.0), strict=True):
                 assert f == pytest.approx(want, rel=0.05, abs=0.05)
         status = sim.command("sensor_status")
         assert status["forces"] == [2.0, 4.0, 6.0] and status["tx_dropped"] == 0
