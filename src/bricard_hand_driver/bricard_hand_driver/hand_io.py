@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -392,9 +392,7 @@ class HandIO:
         """``"overload on palm_1: its protection turned its torque off, so the palm group is
         held; free it, then call torque_enable"``."""
         who = [self._names[i] for i in tripped]
-        bits = 0
-        for i in tripped:
-            bits |= self.tripping_bits(i)
+        bits = self._tripping_bits_of(tripped)
         one = len(who) == 1
         names_text = who[0] if one else ", ".join(who[:-1]) + " and " + who[-1]
         held_text = "/".join(sorted({self._groups[i] for i in tripped}))
@@ -411,6 +409,12 @@ class HandIO:
         if bus is None:
             return 0
         return bus.status_byte(servo_id) & self.unload_condition(servo_id)
+
+    def _tripping_bits_of(self, ids: Iterable[int]) -> int:
+        bits = 0
+        for i in ids:
+            bits |= self.tripping_bits(i)
+        return bits
 
     def unload_condition(self, servo_id: int) -> int:
         """The status bits that turn ``servo_id``'s torque off, as read at connect."""
@@ -665,11 +669,9 @@ class HandIO:
         if not new:
             return
         groups = {self._groups[i] for i in new}
-        bits = 0
-        for i in new:
-            bits |= self.tripping_bits(i)
         self.stats.last_error = (
-            f"{servo_trips.bit_names(bits)} on " + ", ".join(self._names[i] for i in sorted(new))
+            f"{servo_trips.bit_names(self._tripping_bits_of(new))} on "
+            + ", ".join(self._names[i] for i in sorted(new))
             + f": the {'/'.join(sorted(groups))} group is held")
         hold = self._hold({
             i: t for i, t in self._present_ticks().items() if self._groups[i] in groups
