@@ -60,6 +60,7 @@ from bricard_hand_driver.grasp import GraspParams
 from bricard_hand_driver.grasp.machine import CLOSED_END_STATES
 from bricard_hand_driver.sim.hand_physics import check_hold
 from bricard_hand_driver.sim.objects import get_object, list_objects
+from bricard_hand_driver.sim.protocol import ProtocolSpec
 from bricard_hand_driver.stack import prepare_environment, wait_for
 
 MODES = ("closed", "half", "open")
@@ -371,10 +372,6 @@ def main() -> int:
           "controller on simulated time (no stack); planar: one trial, the physics' friction "
           f"verdict over the hold; {args.target:g} N per fingertip; paper: 3 trials, a success "
           "at 2/3 or more; * marks a disagreement")
-    # Imported here, after the contact sheets: mujoco reads MUJOCO_GL once, when it is first
-    # imported, and the pictures need it set first (sim/render.py does).
-    from bricard_hand_driver.sim.mujoco_world import ProtocolSpec
-
     accel = ProtocolSpec().peak_lift_accel_m_s2  # the protocol's lift (only its hold varies)
     short = friction_shortfalls(objects, args.target, accel)
     print(f"friction budget: three pads at {args.target:g} N carry mu * 3 * {args.target:g} N "
