@@ -353,7 +353,7 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
         # /diagnostics says so on the servo, with the remedy
         wait_for(lambda: any("overload" in m and "torque_enable" in m for m in seen), 10,
                  f"{driver_status} ERROR with overload and its remedy (seen {seen[-1:]})")
-        assert unload[-1] == "0x2C"  # the factory's: overheat, over-current, overload
+        assert unload[-1] == "0x2C"  # the factory's: overheat, overcurrent, overload
         # a palm command now is refused by the driver, with the servo and the remedy, and
         # nothing of it reaches the bus
         mark = time.monotonic()

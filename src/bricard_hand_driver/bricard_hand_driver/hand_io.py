@@ -15,7 +15,7 @@ driver promises:
 - a servo whose feedback is lost gets no new goals, and its group (palm or fingers) is held:
   goals for any servo of that group are refused until it answers again;
 - so is the group of a servo whose protection tripped (a status bit that is also in the
-  servo's own unload condition, register 19, read at connect: overheat, over-current and
+  servo's own unload condition, register 19, read at connect: overheat, overcurrent and
   overload from the factory; the servo has turned its torque off): the cycle that reads the
   bit holds that group where it is, and while the newest status byte from any servo of a
   group has a tripping bit, goals for that group are refused with the servo's name and the

@@ -2,7 +2,7 @@
 controller (pure: no I/O, no serial import).
 
 A Feetech servo cuts its own torque when a fault bit of its status byte is also in its
-*unload condition* (register 19; 0x2C from the factory: overheat, over-current,
+*unload condition* (register 19; 0x2C from the factory: overheat, overcurrent,
 overload).  The servo still answers, so its readings go on; but it is limp until torque is
 enabled again, and enabling it only holds while the cause is gone (a servo still too hot
 trips again at once).
@@ -10,23 +10,20 @@ trips again at once).
 
 from __future__ import annotations
 
-#: Status byte bits (register 65, and the ERROR byte of every reply) and their names.
-BIT_NAMES: dict[int, str] = {
-    0x01: "input voltage",
-    0x02: "angle sensor",
-    0x04: "overheat",
-    0x08: "over-current",
-    0x20: "overload",
-}
-#: The unload condition Feetech servos leave the factory with: these bits cut torque.
-FACTORY_UNLOAD_CONDITION = 0x2C
+from .feetech.control_table import FACTORY_UNLOAD_CONDITION, ErrorBit
+
+__all__ = ["BIT_NAMES", "FACTORY_UNLOAD_CONDITION", "bit_names", "remedy"]
+
+#: Status byte bits (register 65, and the ERROR byte of every reply) and their names in
+#: prose: the control table's, spaced ("input voltage" for ``input_voltage``).
+BIT_NAMES: dict[int, str] = {int(b): str(b.name).lower().replace("_", " ") for b in ErrorBit}
 #: What to do about each tripping bit before torque_enable: ``{}`` is the servo ("it").
 _REMEDIES: dict[int, str] = {
-    0x01: "bring its supply voltage back into range",
-    0x02: "check its position sensor",
-    0x04: "let {} cool",
-    0x08: "free {}",
-    0x20: "free {}",
+    ErrorBit.INPUT_VOLTAGE: "bring its supply voltage back into range",
+    ErrorBit.ANGLE_SENSOR: "check its position sensor",
+    ErrorBit.OVERHEAT: "let {} cool",
+    ErrorBit.OVERCURRENT: "free {}",
+    ErrorBit.OVERLOAD: "free {}",
 }
 
 

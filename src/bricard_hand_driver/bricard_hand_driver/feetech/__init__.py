@@ -1,7 +1,16 @@
-"""Feetech STS/SCS serial-bus servos: pure codec and control tables, and a pyserial client."""
+"""Feetech STS/SCS serial-bus servos: pure codec and control tables, and a pyserial client.
 
-from .bus import BusStats, FeetechBus, Miss, MissReason, ServoInfo, ServoState
-from .bus_setup import BusSetupOperations, Probe
+The pyserial client (``FeetechBus``, ``BusSetupOperations``) is imported on first use, so
+the pure modules (``feetech.control_table``, ``feetech.codec``) load without pyserial: the
+grasp controller and the servo-trip names read the control table on machines that have no
+serial port at all.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from .control_table import (
     SCS,
     SCS_SERIES,
@@ -14,6 +23,20 @@ from .control_table import (
     ServoModel,
     ServoSeries,
 )
+
+#: Names served by the pyserial side, and the module each comes from.
+_LAZY = {
+    "BusStats": ".bus", "FeetechBus": ".bus", "Miss": ".bus", "MissReason": ".bus",
+    "ServoInfo": ".bus", "ServoState": ".bus",
+    "BusSetupOperations": ".bus_setup", "Probe": ".bus_setup",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "SCS",

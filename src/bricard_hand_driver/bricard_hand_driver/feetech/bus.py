@@ -36,11 +36,11 @@ from ..errors import (
     ProtocolError,
     TransportError,
 )
-from ..servo_trips import FACTORY_UNLOAD_CONDITION
 from . import codec
 from .bus_setup import BusSetupOperations
 from .codec import Instruction, StatusPacket
 from .control_table import (
+    FACTORY_UNLOAD_CONDITION,
     MODELS,
     STS,
     STS_SERIES,

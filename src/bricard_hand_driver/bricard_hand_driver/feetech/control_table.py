@@ -304,6 +304,11 @@ class ErrorBit(enum.IntFlag):
     OVERLOAD = 0x20
 
 
+#: The unload condition (register 19) Feetech servos leave the factory with: a status bit
+#: in it also cuts the servo's torque.
+FACTORY_UNLOAD_CONDITION = int(ErrorBit.OVERHEAT | ErrorBit.OVERCURRENT | ErrorBit.OVERLOAD)
+
+
 def error_names(error_byte: int) -> tuple[str, ...]:
     """Names of the bits set in a status error byte; undefined bits come out as ``bitN``."""
     known = {int(member): str(member.name).lower() for member in ErrorBit}
