@@ -78,6 +78,7 @@ from bricard_hand_driver.stack import (
     wait_for,
 )
 from bricard_hand_msgs_py import names, qos
+from bricard_hand_msgs_py.converters import stamp_seconds as seconds
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _floors, beside this file
 from _floors import measure_bus_write, measure_hop  # noqa: E402
@@ -97,10 +98,6 @@ BARS = {"contact_reaction_ratio_p99": 2.0, "overshoot_pct": 15.0, "steady_error_
 SENSOR_RATE = next(p.default for p in DRIVER_PARAMS if p.name == "sensor_rate")
 #: DDS hops between a fingertip sample and the goal it causes, per layout.
 HOPS = {"composed": 0, "separate": 2}
-
-
-def _stamp_s(header: Any) -> float:
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 def percentile(values: Sequence[float], q: float) -> float:
@@ -313,7 +310,7 @@ class GraspSession:
                 self.node.create_subscription(
                     WrenchStamped, topic,
                     lambda m, i=i: self.force_msgs[i].append((
-                        time.monotonic(), _stamp_s(m.header) - offset, m.wrench.force.z)),
+                        time.monotonic(), seconds(m.header.stamp) - offset, m.wrench.force.z)),
                     latest,
                 )
             if layout == "separate":  # when the grasp node's goals reach the driver's side
@@ -327,7 +324,7 @@ class GraspSession:
                 self.node.create_subscription(
                     JointState, names.SERVO_APPLIED_TARGETS,
                     lambda m: self.target_msgs.append(
-                        (_stamp_s(m.header) - offset, list(m.name), list(m.position))),
+                        (seconds(m.header.stamp) - offset, list(m.name), list(m.position))),
                     qos.COMMAND,
                 )
         self.grasp_srv = self.node.create_client(Trigger, names.GRASP)

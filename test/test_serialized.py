@@ -23,6 +23,8 @@ def test_a_fingertip_force_reads_back_with_its_stamp_and_frame() -> None:
         assert msg.header.frame_id == "left_finger_2_tip"
         assert msg.wrench.force.z == force
         assert (msg.wrench.force.x, msg.wrench.torque.z) == (0.0, 0.0)
+        assert converters.stamp_seconds(msg.header.stamp) == pytest.approx(stamp_ns * 1e-9,
+                                                                           abs=1e-6)
 
 
 @pytest.mark.parametrize("size", [1, 6, 13])

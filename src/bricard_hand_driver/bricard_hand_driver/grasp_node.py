@@ -694,7 +694,7 @@ def _descriptor_refusal(text: str) -> str:
 
 def _stamp(header: Any) -> float:
     """A header stamp [s] on the driver's clock; the arrival time if it carries none."""
-    stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
+    stamp = converters.stamp_seconds(header.stamp)
     return stamp if stamp > 0.0 else time.time()
 
 

@@ -96,6 +96,11 @@ def targets_from_names(
     return dict(zip(names, (float(p) for p in positions), strict=True))
 
 
+def stamp_seconds(stamp: Time) -> float:
+    """A message stamp (``header.stamp``) as seconds on the clock that stamped it."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def finite_float(value: object, what: str) -> float:
     """``value`` as a finite float, or ValueError naming ``what``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):

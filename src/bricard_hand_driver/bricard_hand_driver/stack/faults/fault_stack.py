@@ -60,7 +60,7 @@ from bricard_hand_driver.stack.processes import (
 )
 from bricard_hand_kinematics.config import palm_from_params, palm_params
 from bricard_hand_kinematics.workspace import PalmWorkspace
-from bricard_hand_msgs_py import names, qos
+from bricard_hand_msgs_py import converters, names, qos
 from bricard_hand_msgs_py.runtime import executor_choice
 
 from . import cdr
@@ -174,7 +174,7 @@ class Joints:
 
 def stamp_to_monotonic(stamp: Any) -> float:
     """A header stamp (ROS system time, CLOCK_REALTIME) on the monotonic clock of the logs."""
-    return stamp.sec + stamp.nanosec * 1e-9 - (time.time() - time.monotonic())
+    return converters.stamp_seconds(stamp) - (time.time() - time.monotonic())
 
 
 @dataclass(frozen=True, slots=True)
