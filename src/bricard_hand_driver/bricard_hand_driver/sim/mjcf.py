@@ -11,11 +11,13 @@ read and tested anywhere; :mod:`.mujoco_world` compiles it.  What the model is, 
   down) in the world.
 - **Palm.** The triple-symmetric Bricard linkage closed by equality constraints, as
   MuJoCo Menagerie's Robotiq 2F-85 closes its four-bar: each M joint is a slider on a radial
-  guide rail (``palm_mN``, one ``slide`` joint); each of the six links hangs from its M
-  slider on a ball joint; each N joint is a carriage (``palm_nN``) in its plane of symmetry
-  (radial and axial ``slide`` joints), tied to the ends of its two links by ``connect``
-  equalities.  The carriage keeps the finger parallel to the palm axis, as the symmetric
-  linkage does.  Each slider is pulled by its palm servo's cable: a fixed tendon
+  guide rail (``palm_mN``, one ``slide`` joint); each N joint is a carriage (``palm_nN``) in
+  its plane of symmetry (radial and axial ``slide`` joints); the six links are rigid bars
+  between an M and an N pivot, spatial tendons held at the link length by ``tendon``
+  equalities (bodies on ball joints cost about twice the step), and Eq. 12's ``L2(L1)``
+  fixes where each N joint sits on the circle the bars leave it.  The links carry no
+  collision geometry.  The carriage keeps the finger parallel to the palm axis, as the
+  symmetric linkage does.  Each slider is pulled by its palm servo's cable: a fixed tendon
   ``L1 - direction * r_spool * angle`` held at its reference length by a ``tendon``
   equality, so the linkage's weight and the fingers' loads reach the palm servos.
 - **Fingers.** Three phalanges (``finger_N_base``, ``_middle``, ``_tip``) on hinge joints
