@@ -116,7 +116,12 @@ def test_commands_reach_the_bus(hand: tuple) -> None:
 
 def test_the_tare_service_answers_after_its_window(hand: tuple) -> None:
     _, _, procs, _, triggers = hand
-    wait_for(lambda: "tare on start" in procs[0].log_text(), 30, "the tare on start")
+    # settled either way ("tare on start: tared ..." or "not tared on start: ..."): until
+    # then a tare call is refused as already running.  The commands above may have moved a
+    # finger before the fingertip stream was up on a loaded host, and a finger not open
+    # skips the tare on start; the service takes no such condition.
+    wait_for(lambda: "tare on start" in (log := procs[0].log_text()) or
+             "tared on start" in log, 30, "the tare on start")
     start = time.monotonic()
     reply: Trigger.Response = triggers.call(names.TARE)
     assert reply.success and reply.message.startswith("tared: offsets"), reply.message

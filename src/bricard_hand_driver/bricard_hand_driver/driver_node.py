@@ -786,13 +786,14 @@ class DriverNode(LifecycleNode):
         response.success, response.message = reply.result()
         return response
 
-    def _begin_tare(self, why: str,
-                    future: concurrent.futures.Future[tuple[bool, str]] | None) -> str | None:
-        """Start a tare now, or say why not (``_tare_lock`` held)."""
+    def _begin_tare(self, why: str, future: concurrent.futures.Future[tuple[bool, str]] | None,
+                    now: float | None = None) -> str | None:
+        """Start a tare now (at ``now``, default the present), or say why not
+        (``_tare_lock`` held)."""
         io = self.io
         if io is None or io.sensor is None:
             return "the driver is not configured"
-        now = time.monotonic()
+        now = time.monotonic() if now is None else now
         refused = tare_refusal(
             io.last_raw_forces(now), self.calibration.max_tare_n, self._known_grasp_state(),
             stale=io.sensor.is_stale(now), in_progress=io.tare_in_progress,
@@ -851,16 +852,22 @@ class DriverNode(LifecycleNode):
             self._finish_tare(wait, ok, message)
 
     def _try_tare_on_start(self, io: HandIO) -> None:
+        # One instant for the freshness test and the tare's own checks: taken apart, a
+        # stream that was fresh at the first could be stale at the second on a loaded host
+        # (seen: "not tared on start: no fresh fingertip samples" 0.5 s after activation).
         now = time.monotonic()
-        waiting = io.last_raw_forces(now) is None or io.sensor.is_stale(now)
-        if waiting and now < self._tare_on_start_until:
-            return  # no fresh samples yet (the Nano boots, or resets as its port opens): wait
-        self._tare_on_start_pending = False
         angles = {n: (r.position if r.fresh else None) for n, r in io.readings().items()}
+        waiting = (io.last_raw_forces(now) is None or io.sensor.is_stale(now)
+                   or any(angles.get(n) is None for n in names.FINGER_SERVOS))
+        if waiting and now < self._tare_on_start_until:
+            # no fresh samples or finger readings yet (the Nano boots, or resets as its port
+            # opens; a bus cycle missed): wait
+            return
+        self._tare_on_start_pending = False
         problem = fingers_open(angles, self.tare_params["open_angles_rad"],
                                self.tare_params["tare_open_tolerance"], names.FINGER_SERVOS)
         if problem is None:
-            problem = self._begin_tare("tare on start", None)
+            problem = self._begin_tare("tare on start", None, now)
         if problem is not None:
             self._tare_ok = False
             self._tare_note = f"not tared on start: {problem}"
