@@ -63,18 +63,15 @@ def hop_samples(node: Any, count: int = 200, period_s: float = 0.02,
     """
     from std_msgs.msg import Float64
 
-    from bricard_hand_driver.stack import SpinThreadCalls
+    from bricard_hand_driver.stack import on_spin_thread
     from bricard_hand_msgs_py import qos
 
-    # the publisher is made and destroyed on the spinning thread: destroyed from this one
-    # under a wait in progress, rclpy raises InvalidHandle in the spinning thread
-    on_spin_thread = SpinThreadCalls(node)
     sub = _child(["hop", "--topic", topic, "--count", str(count)])
     try:
         assert sub.stdout is not None
         if sub.stdout.readline().strip() != "ready":
             raise RuntimeError("the floor subscriber did not start")
-        pub = on_spin_thread.call(lambda: node.create_publisher(Float64, topic, qos.COMMAND))
+        pub = on_spin_thread(node, lambda: node.create_publisher(Float64, topic, qos.COMMAND))
         deadline = time.monotonic() + 30
         while pub.get_subscription_count() == 0:
             if time.monotonic() > deadline:
@@ -85,7 +82,7 @@ def hop_samples(node: Any, count: int = 200, period_s: float = 0.02,
             pub.publish(Float64(data=time.monotonic()))
             time.sleep(period_s)
         out, _ = sub.communicate(timeout=60)
-        on_spin_thread.call(lambda: node.destroy_publisher(pub))
+        on_spin_thread(node, lambda: node.destroy_publisher(pub))
     finally:
         if sub.poll() is None:
             sub.kill()

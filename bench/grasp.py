@@ -69,8 +69,8 @@ from bricard_hand_driver.sim.objects import get_object
 from bricard_hand_driver.stack import (
     LAYOUTS,
     Process,
-    SpinThreadCalls,
     layouts_arg,
+    on_spin_thread,
     prepare_environment,
     ros_client_node,
     start_hand,
@@ -290,10 +290,6 @@ class GraspSession:
         self.states: list[tuple[float, str]] = []
         self._node_cm = ros_client_node("bench_grasp")
         self.node = self._node_cm.__enter__()
-        # Subscriptions made and destroyed while the node spins go through its spinning
-        # thread: destroyed from this one, one under a wait in progress made rclpy raise
-        # InvalidHandle in the spinning thread.
-        self.spin_calls = SpinThreadCalls(self.node)
         self.node.create_subscription(
             String, names.GRASP_STATE,
             lambda m: self.states.append((time.monotonic(), m.data)), qos.LATCHED,
@@ -403,7 +399,7 @@ class GraspSession:
         CPU the measured stack shares, during the grasp itself.
         """
         self.palm_l3.clear()
-        sub = self.spin_calls.call(lambda: self.node.create_subscription(
+        sub = on_spin_thread(self.node, lambda: self.node.create_subscription(
             JointState, names.PALM_STATE,
             lambda m: self.palm_l3.append((time.monotonic(), m.position[2])), qos.STATE,
         ))
@@ -421,7 +417,7 @@ class GraspSession:
                   f"({len(self.palm_l3)} palm/state readings); the grasp starts as it is",
                   file=sys.stderr, flush=True)
         finally:
-            self.spin_calls.call(lambda: self.node.destroy_subscription(sub))
+            on_spin_thread(self.node, lambda: self.node.destroy_subscription(sub))
 
     def release(self) -> None:
         if self.state != "idle":

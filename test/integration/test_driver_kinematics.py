@@ -27,6 +27,7 @@ from bricard_hand_driver.stack import (
     NAMESPACE,
     Process,
     call_service,
+    on_spin_thread,
     ros_client_node,
     start_node,
     start_sim,
@@ -239,4 +240,4 @@ def test_08_start_only_parameters_refuse_a_run_time_change(
         assert not reply.results[0].successful
         assert "read-only" in reply.results[0].reason
     finally:
-        hand.node.destroy_client(client)
+        on_spin_thread(hand.node, lambda: hand.node.destroy_client(client))

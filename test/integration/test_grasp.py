@@ -29,6 +29,7 @@ from bricard_hand_driver.stack import (
     LAYOUTS,
     Process,
     call_service,
+    on_spin_thread,
     ros_client_node,
     start_hand,
     start_sim,
@@ -408,10 +409,13 @@ def test_a_tripped_palm_servo_faults_the_grasp_until_torque_enable_clears_it(
         after = driver_counts_since(counts, time.monotonic() + 0.3)
         assert after["refused: tripped"] == refused, after  # none refused after torque_enable
     finally:
-        for sub in subs:
-            stack.node.destroy_subscription(sub)
-        stack.node.destroy_publisher(height_pub)
-        stack.node.destroy_publisher(targets_pub)
+        def destroy() -> None:
+            for sub in subs:
+                stack.node.destroy_subscription(sub)
+            stack.node.destroy_publisher(height_pub)
+            stack.node.destroy_publisher(targets_pub)
+
+        on_spin_thread(stack.node, destroy)
     # the bits clear with the next cycle (composed) or /diagnostics period (separate)
     wait_for(lambda: stack.call(stack.grasp).success, 10, "a grasp accepted again")
     stack.wait_state({"empty"}, 30)

@@ -23,6 +23,7 @@ from bricard_hand_driver.sim.core import send_control
 from bricard_hand_driver.stack import (
     Process,
     call_service,
+    on_spin_thread,
     ros_client_node,
     start_hand,
     start_sim,
@@ -115,7 +116,7 @@ def test_grasp_goals_are_on_servo_applied_targets_and_reach_the_bus_once(
         assert _call(release).success
         wait_for(lambda: hand["states"][-1] == "idle", 10, "idle after release")
         _control(hand, "object_remove")
-        node.destroy_subscription(sub)
+        on_spin_thread(node, lambda: node.destroy_subscription(sub))
 
 
 def test_a_height_command_moves_the_palm_through_the_kinematics_node(

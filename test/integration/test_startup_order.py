@@ -22,6 +22,7 @@ from std_srvs.srv import Trigger
 from bricard_hand_driver.stack import (
     Process,
     call_service,
+    on_spin_thread,
     ros_client_node,
     start_node,
     wait_for,
@@ -59,8 +60,7 @@ def _targets_seen_after_subscribing(node: Any, height: float, delay: float) -> l
         time.sleep(0.2)
         return list(seen)
     finally:
-        node.destroy_subscription(sub)
-        node.destroy_publisher(pub)
+        on_spin_thread(node, lambda: (node.destroy_subscription(sub), node.destroy_publisher(pub)))
 
 
 # First: the other tests subscribe to servo/targets for a while, and the removal of a

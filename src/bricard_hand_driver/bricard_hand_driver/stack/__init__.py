@@ -24,6 +24,7 @@ from .processes import (
     executable,
     install_dir,
     layouts_arg,
+    on_spin_thread,
     ros_client_node,
     sim_args,
     start_hand,
@@ -37,7 +38,7 @@ from .processes import (
 __all__ = [
     "LAYOUTS", "LOAD_ENV", "NAMESPACE", "WS_ENV", "CpuLoad", "Process", "SpinThreadCalls",
     "TriggerClients", "call_service", "cpu_load", "executable", "install_dir",
-    "isolate_ros_domain", "layouts_arg", "load_from_env", "prepare_environment",
+    "isolate_ros_domain", "layouts_arg", "load_from_env", "on_spin_thread", "prepare_environment",
     "ros_client_node", "sim_args", "start_hand", "start_node", "start_sim", "until_ready",
     "wait_for", "workspace_root",
 ]

@@ -20,6 +20,7 @@ import subprocess
 import threading
 import time
 import traceback
+import weakref
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -328,6 +329,21 @@ class SpinThreadCalls:
         if not ok:
             raise value
         return value
+
+
+_SPIN_CALLS: weakref.WeakKeyDictionary[Any, SpinThreadCalls] = weakref.WeakKeyDictionary()
+
+
+def on_spin_thread(node: Any, fn: Callable[[], T], timeout: float = 10.0) -> T:
+    """``fn()`` on the thread that spins ``node`` (one :class:`SpinThreadCalls` per node).
+
+    For entities made and destroyed while the node spins: destroyed from another thread,
+    one under a wait in progress makes rclpy raise ``InvalidHandle`` in the spinning thread
+    (ros2/rclpy#1142)."""
+    calls = _SPIN_CALLS.get(node)
+    if calls is None:
+        calls = _SPIN_CALLS[node] = SpinThreadCalls(node)
+    return calls.call(fn, timeout)
 
 
 @contextlib.contextmanager
