@@ -13,7 +13,7 @@ PKGS    := src/bricard_hand_msgs_py src/bricard_hand_kinematics src/bricard_hand
 OUT     ?= out
 ARDUINO_MK := /usr/share/arduino/Arduino.mk
 
-.PHONY: help setup firmware-deps sim-deps firmware lint colcon control-msgs test test-quick demo analysis description bench clean
+.PHONY: help setup firmware-deps sim-deps firmware lint colcon control-msgs test test-quick demo trace analysis description bench clean
 
 help:
 	@echo "make demo   - run the Bricard hand demo on the simulated hand"
@@ -21,6 +21,7 @@ help:
 	@echo "make analysis OUT=dir - paper figures and Table II report"
 	@echo "make description - the hand's URDF in OUT/ and its picture in docs/img/"
 	@echo "make bench  - run every benchmark in bench/, write the figures to docs/benchmarks.md"
+	@echo "make trace OBJECT=orange PALM_MODE=half - one MuJoCo trial traced, OUT/trace/*.png"
 
 $(STAMP): requirements.txt requirements-dev.txt requirements-sim.txt $(foreach p,$(PKGS),$(p)/setup.py)
 	@test -n "$(PYTHON)" || { echo "no working python3 found"; exit 1; }
@@ -110,6 +111,12 @@ demo: setup colcon
 	. install/setup.sh && install/bricard_hand_driver/lib/bricard_hand_driver/demo \
 	  --object $(OBJECT) --palm-mode $(PALM_MODE) --hold $(HOLD) --physics $(PHYSICS) \
 	  --out $(OUT)/demo $(DEMO_ARGS)
+
+# One lockstep trial in the MuJoCo world, traced against simulated time (forces, push angles,
+# joints, the object's place): OUT/trace/OBJECT_MODE.png; TRACE_ARGS e.g. "--csv t.csv".
+trace: setup
+	$(PY) -m bricard_hand_driver.sim.trial_trace $(OBJECT) --palm-mode $(PALM_MODE) \
+	  --out $(OUT)/trace/$(OBJECT)_$(PALM_MODE).png $(TRACE_ARGS)
 
 # Every bench in bench/ (names starting with _ are helpers), one after the other; the figures
 # go to docs/benchmarks.md with the machine and the load.  BENCH_ARGS passes options to

@@ -215,6 +215,8 @@ class LockstepHand:
         self._sampled_forces = (0.0, 0.0, 0.0)
         self.states: list[tuple[float, str]] = []
         self.last_reason = ""
+        #: called after every tick with the hand (a recorder, e.g. ``trial_trace.TrialTrace``)
+        self.observer: Callable[[LockstepHand], None] | None = None
         self.set_palm(params.resolved_palm_mode())
 
     @property
@@ -248,6 +250,8 @@ class LockstepHand:
                         and self.schedule.timer_steps(self.tick)):
                     self._step()
             self._sampled_forces = self.pads.forces
+            if self.observer is not None:
+                self.observer(self)
 
     def _listen(self) -> None:
         if self._listening:
@@ -310,13 +314,15 @@ class LockstepHand:
 def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = True,
               seed: int = 1, changes: dict[str, Any] | None = None, hold_s: float = 3.0,
               grasp_timeout_s: float = 20.0, snapshot: bool = False,
-              config: SimStackConfig | None = None) -> TrialResult:
+              config: SimStackConfig | None = None,
+              observer: Callable[[LockstepHand], None] | None = None) -> TrialResult:
     """Place ``obj``, set the palm, grasp, and run the paper's protocol once the fingers
     have closed (the grasp ended ``holding``, ``empty`` or ``lost``: the fingers stay where
     they are); the trial succeeds when the object is never dropped.
 
     ``palm_mode`` and the object's size are the grasp parameters a caller sets; with
     ``object_size_known`` False the size is left unknown (0), as a new user leaves it.
+    ``observer`` is called after every tick from the object's placing on.
     """
     body = get_object(obj)
     config = config or SimStackConfig.load()
@@ -326,6 +332,7 @@ def run_trial(obj: str, palm_mode: str = "auto", *, object_size_known: bool = Tr
     hand = LockstepHand(params, config, seed=seed)
     hand.advance(PALM_SETTLE_S)  # the palm reaches its mode
     hand.world.place_object(body)
+    hand.observer = observer
     hand.advance(0.5)
     reply = hand.request_grasp()
     if not reply[0]:

@@ -46,7 +46,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -99,6 +99,22 @@ SERVO_SUBSTEPS = 1
 #: faster.
 CHECK_EVERY_STEPS = 5
 SWITCH_INTERVAL_S = 0.0002  # the GIL hand-over between the world's and the loop's threads
+
+
+class HandContact(NamedTuple):
+    """One contact between a finger and the object, in the hand base's frame."""
+
+    finger: int  #: 0-2
+    part: str  #: the finger's geom: ``base``, ``middle``, ``tip`` or ``pad``
+    position_m: tuple[float, float, float]
+    normal: tuple[float, float, float]  #: unit, from the finger into the object
+    force_n: float  #: the normal force
+
+    @property
+    def lift_deg(self) -> float:
+        """How steeply the finger pushes the object towards the palm, in degrees above the
+        hand's horizontal plane (negative: out of the hand)."""
+        return math.degrees(math.asin(max(-1.0, min(1.0, -self.normal[2]))))
 
 
 class GeometryError(ValueError):
@@ -626,15 +642,16 @@ class MujocoWorld:
         spec = spec or self.protocol_spec
         self.motion.run(spec.segments(), self.now)
         self._protocol = {
-            "spec": spec, "start": self.now, "rel0": self._object_in_hand(),
+            "spec": spec, "start": self.now, "rel0": self.object_in_hand(),
             "dropped": False, "dropped_phase": None, "dropped_at_s": None,
             "max_shift_m": 0.0, "max_out_m": 0.0, "min_contacts": 3,
         }
         self._wake = True
         return self.protocol_state()
 
-    def _object_in_hand(self) -> np.ndarray:
-        """The object's centre in the hand base's frame."""
+    def object_in_hand(self) -> np.ndarray:
+        """The object's centre in the hand base's frame [m] (z from the palm towards the
+        fingertips)."""
         data = self.data
         rot = data.xmat[self._base_body].reshape(3, 3)
         return rot.T @ (data.xpos[self._object_body] - data.xpos[self._base_body])
@@ -642,7 +659,7 @@ class MujocoWorld:
     def _track_protocol(self) -> None:
         p = self._protocol
         assert p is not None
-        moved = self._object_in_hand() - p["rel0"]
+        moved = self.object_in_hand() - p["rel0"]
         p["max_shift_m"] = max(p["max_shift_m"], float(np.linalg.norm(moved)))
         # The hand's z runs from the palm towards the fingertips: +z is out of the hand.
         out = math.hypot(math.hypot(float(moved[0]), float(moved[1])), max(float(moved[2]), 0.0))
@@ -675,6 +692,34 @@ class MujocoWorld:
         """The fingers (0-2) touching the object."""
         return {int(k) for k in self._object_contacts()[1]}
 
+    def finger_joint_angles(self) -> list[list[float]]:
+        """Per finger the base, middle and tip joint angles [rad] (0 straight)."""
+        qpos = self.data.qpos
+        return [[float(qpos[a]) for a in qs] for qs in self._finger_joint_qpos]
+
+    def hand_contacts(self) -> list[HandContact]:
+        """Every contact between a finger and the object, in the hand base's frame."""
+        data, model = self.data, self.model
+        rot = data.xmat[self._base_body].reshape(3, 3)
+        origin = data.xpos[self._base_body]
+        force = np.zeros(6)
+        out = []
+        index, fingers = self._object_contacts()
+        for i, k in zip(index.tolist(), fingers.tolist(), strict=True):
+            contact = data.contact[i]
+            mujoco.mj_contactForce(model, data, i, force)
+            object_first = bool(self._geom_is_object[contact.geom1])
+            geom = contact.geom2 if object_first else contact.geom1
+            # MuJoCo's normal points from geom1 to geom2: turn it from the finger to the object
+            normal = rot.T @ contact.frame[:3] * (-1.0 if object_first else 1.0)
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom) or ""
+            out.append(HandContact(
+                int(k), name.removeprefix(f"finger_{k + 1}_").removesuffix("_geom"),
+                tuple(float(v) for v in rot.T @ (contact.pos - origin)),  # type: ignore[arg-type]
+                tuple(float(v) for v in normal),  # type: ignore[arg-type]
+                float(force[0])))
+        return out
+
     def contact_forces(self) -> tuple[list[float], float]:
         """Per finger the summed normal force on the object [N], and the friction capacity
         ``sum(mu * N)`` over all hand-object contacts."""
@@ -698,8 +743,7 @@ class MujocoWorld:
         normals, capacity = self.contact_forces()
         in_contact = [n > 0.0 for n in normals]
         required = 0.0 if obj is None else obj.mass_kg * G
-        fingers_flexion = [
-            [float(data.qpos[a]) for a in qs] for qs in self._finger_joint_qpos]
+        fingers_flexion = self.finger_joint_angles()
         protocol = self.protocol_state()
         holds = obj is not None and sum(in_contact) >= 2 and not protocol["dropped"]
         reason = ("no object in the hand" if obj is None else
