@@ -127,12 +127,9 @@ def _visual_lines(urdf: str, poses: Mapping[str, np.ndarray]) -> list[tuple[np.n
 
 def draw_picture(urdf: str, model: HandJointModel, path: Path) -> None:
     """Three views of the description at the palm presets, from the URDF's own FK."""
-    import matplotlib
+    from .figures import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(13, 4.8))
+    fig = pyplot().figure(figsize=(13, 4.8))
     for k, (mode, height) in enumerate(PICTURE_HEIGHTS.items()):
         l1 = float(model.palm.l1_from_height(height))
         angles = {f"finger_{n}": 1.0 for n in (1, 2, 3)}
@@ -158,12 +155,8 @@ def draw_picture(urdf: str, model: HandJointModel, path: Path) -> None:
         ax.set_box_aspect((1, 1, 1))
         ax.view_init(elev=18, azim=-60)
         ax.tick_params(labelsize=6)
-    fig.suptitle("hand_description: the URDF's visuals at its own forward kinematics "
-                 "(M joints red, N joints green, fingertip pad normals blue)", fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, "hand_description: the URDF's visuals at its own forward kinematics "
+         "(M joints red, N joints green, fingertip pad normals blue)", dpi=110, fontsize=10)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -123,11 +123,9 @@ def _find(series: dict[tuple[str, str], list[tuple[float, str]]], topic_end: str
 
 def plot_recording(path: Path, out: Path, title: str = "Bricard hand run") -> Path:
     """Forces, palm height and grasp state against time, as one PNG."""
-    import matplotlib
+    from .figures import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     series = load_series(path)
     fig, (ax_f, ax_h, ax_s) = plt.subplots(
         3, 1, figsize=(10, 7.5), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.4]}
@@ -157,12 +155,7 @@ def plot_recording(path: Path, out: Path, title: str = "Bricard hand run") -> Pa
     ax_s.set_ylabel("grasp state")
     ax_s.set_xlabel("time [s]")
     ax_s.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, out, title, dpi=110)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -46,25 +46,20 @@ def render_snapshot(snapshot: dict[str, Any], camera: str = "side",
 
 def save_png(image: np.ndarray, path: Path | str) -> Path:
     """Write an RGB image as PNG; returns the path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.image
+    from ..figures import pyplot
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    matplotlib.image.imsave(path, image)
+    pyplot().imsave(path, image)
     return path
 
 
 def contact_sheet(tiles: Sequence[tuple[str, np.ndarray]], path: Path | str,
                   columns: int = 6, title: str = "") -> Path:
     """Labelled images in a grid, one PNG (``bench/table3.py``'s grasps)."""
-    import matplotlib
+    from ..figures import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     if not tiles:
         raise ValueError("a contact sheet needs at least one image")
     rows = (len(tiles) + columns - 1) // columns
@@ -78,11 +73,4 @@ def contact_sheet(tiles: Sequence[tuple[str, np.ndarray]], path: Path | str,
     for ax, (label, image) in zip(axes.flat, tiles, strict=False):
         ax.imshow(image)
         ax.set_title(label, fontsize=8)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save(fig, path, title, fontsize=10)

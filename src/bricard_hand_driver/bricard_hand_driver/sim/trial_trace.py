@@ -122,11 +122,9 @@ def _transitions(samples: Sequence[TraceSample], key: str) -> list[tuple[float, 
 def plot(trace: TrialTrace, out: Path, title: str, target_n: float | None = None) -> Path:
     """Forces, push angles, finger 1's joints and the object's place against time: one PNG.
     The grasp states are marked at the top, the protocol's phases as shaded spans."""
-    import matplotlib
+    from ..figures import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     samples = trace.samples
     if not samples:
         raise ValueError("an empty trace has nothing to plot")
@@ -175,12 +173,7 @@ def plot(trace: TrialTrace, out: Path, title: str, target_n: float | None = None
                   fontsize=7, va="bottom")
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.suptitle(title, y=0.995)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save(fig, out, title, y=0.995)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
