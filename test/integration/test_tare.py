@@ -166,6 +166,12 @@ def test_the_tare_is_refused_while_a_fingertip_is_pressed(hand: Hand) -> None:
 RUNNING = ("preshaping", "closing", "squeezing", "holding", "releasing")
 
 
+def _tare_unless_running(hand: Hand) -> Trigger.Response | None:
+    """The tare service's reply, or None while it is refused as a running grasp."""
+    reply = hand.call(names.TARE)
+    return None if "a grasp is running" in reply.message else reply
+
+
 def test_the_tare_is_refused_while_a_grasp_runs_and_works_after(hand: Hand) -> None:
     for _attempt in range(3):
         seen = len(hand.states)
@@ -185,7 +191,10 @@ def test_the_tare_is_refused_while_a_grasp_runs_and_works_after(hand: Hand) -> N
     wait_for(lambda: hand.call(names.RELEASE).success, 20, "a release accepted", poll=0.2)
     wait_for(lambda: hand.states[-1] == "idle", 20, "grasp/state idle")
     since = time.monotonic()
-    reply = hand.call(names.TARE)
+    # The driver has a grasp/state subscription of its own: on a loaded host it can still
+    # hold "releasing" after this test has seen "idle" (seen in the separate layout).
+    reply = wait_for(lambda: _tare_unless_running(hand), 5,
+                     "a tare the driver does not refuse as a running grasp", poll=0.1)
     assert reply.success and reply.message.startswith("tared: offsets"), reply.message
     hand.wait_tare_note("tare service: tared", since)
     for offset, preload in zip(hand.offsets(), PRELOAD, strict=True):

@@ -56,26 +56,41 @@ class GraspNotSteadyError(Exception):
     """Without any fault the grasp did not reach a steady hold: nothing to inject into."""
 
 
-def _grasp(stack: FaultStack, obj: str = "sphere_80") -> float:
+#: Grasps tried before a fault is injected, when one ends in ``fault`` on its own.
+PRE_FAULT_GRASPS = 3
+
+
+def _grasp(stack: FaultStack, out: Outcome, obj: str = "sphere_80") -> float:
     """Open the hand, place ``obj``, grasp and wait for a steady hold; returns the start time.
 
     Raises :class:`GraspNotSteadyError` when the grasp is not holding (or re-squeezing) 0.5 s
     after it first held: that is the grasp's own quality (test/integration/test_grasp.py),
-    not a fault this suite injects.
+    not a fault this suite injects.  A grasp that ends in ``fault`` before anything is
+    injected is tried again, up to ``PRE_FAULT_GRASPS`` times, and noted in ``out``: a
+    starved host can deliver a servo reading later than the controller's 100 ms limit (seen:
+    "finger_1 servo silent for 302 ms" at a load average of 9 on 2 cores), which is the
+    host's doing, not the fault the scenario asks about.
     """
-    _release(stack)
-    stack.control("object_place", name=obj)
-    t0 = time.monotonic()
-    # A just-restarted grasp controller refuses until DDS has matched it with the driver
-    # ("try again shortly"): that is start-up, not the grasp's quality, so ask again.
-    reply = until_ready(lambda: stack.call(stack.grasp_srv, Trigger.Request()))
-    if not reply.success:
-        raise GraspNotSteadyError(f"grasp refused: {reply.message}")
-    _wait_grasp(stack, {"holding", "lost", "empty", "fault", "idle"}, 20.0)
-    time.sleep(0.5)
-    if _grasp_state(stack) not in {"holding", "squeezing"}:
-        raise GraspNotSteadyError(_state_trace(stack, t0, t0))
-    return t0
+    for attempt in range(1, PRE_FAULT_GRASPS + 1):
+        _release(stack)
+        stack.control("object_place", name=obj)
+        t0 = time.monotonic()
+        # A just-restarted grasp controller refuses until DDS has matched it with the driver
+        # ("try again shortly"): that is start-up, not the grasp's quality, so ask again.
+        reply = until_ready(lambda: stack.call(stack.grasp_srv, Trigger.Request()))
+        if not reply.success:
+            raise GraspNotSteadyError(f"grasp refused: {reply.message}")
+        _wait_grasp(stack, {"holding", "lost", "empty", "fault", "idle"}, 20.0)
+        time.sleep(0.5)
+        state = _grasp_state(stack)
+        if state in {"holding", "squeezing"}:
+            return t0
+        trace = _state_trace(stack, t0, t0)
+        if state != "fault" or attempt == PRE_FAULT_GRASPS:
+            raise GraspNotSteadyError(trace)
+        out.note(f"grasp {attempt} ended in fault before any fault was injected ({trace}): "
+                 "grasped again")
+    raise AssertionError("unreachable")
 
 
 def _not_steady(out: Outcome, exc: GraspNotSteadyError) -> None:
@@ -116,7 +131,7 @@ def _grasp_fault(stack: FaultStack, out: Outcome, inject: Callable[[], None],
                  clear: Callable[[], None], what: str, *, outage: float = 0.6,
                  allowed: frozenset[str] = frozenset({"fault", "holding", "squeezing"})) -> None:
     try:
-        t_grasp = _grasp(stack)
+        t_grasp = _grasp(stack, out)
     except GraspNotSteadyError as exc:
         _not_steady(out, exc)
         _finish_grasp(stack, out)
@@ -256,7 +271,7 @@ def _kill_grasp(stack: FaultStack, d: Durations, out: Outcome, sig: int) -> None
     if not _grasp_guard(stack, out):
         return
     try:
-        _grasp(stack)
+        _grasp(stack, out)
     except GraspNotSteadyError as exc:
         _not_steady(out, exc)
         _finish_grasp(stack, out)
