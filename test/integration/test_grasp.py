@@ -67,8 +67,11 @@ class Stack:
         return until_ready(lambda: call_service(client, Trigger.Request(), "service reply"))
 
     def wait_state(self, wanted: set[str], timeout: float) -> str:
-        return wait_for(lambda: self.state if self.state in wanted else None, timeout,
-                        f"grasp/state in {sorted(wanted)} (now {self.state!r})")
+        try:
+            return wait_for(lambda: self.state if self.state in wanted else None, timeout,
+                            f"grasp/state in {sorted(wanted)}")
+        except TimeoutError as exc:  # say where it is now, not where it was when asked
+            raise TimeoutError(f"{exc} (now {self.state!r})") from None
 
     def set_params(self, **values: Any) -> Any:
         params = [Parameter(name, value=v if isinstance(v, str) else float(v)).to_parameter_msg()
@@ -200,16 +203,25 @@ def test_object_removed_while_holding_is_lost(stack: Stack) -> None:
 
 
 def test_slip_is_resqueezed_or_lost(stack: Stack) -> None:
-    stack.open_hand()
-    stack.place("sphere_80")
-    assert stack.call(stack.grasp).success
-    stack.wait_state({"holding"}, 15)
-    mark = time.monotonic()
-    stack.control("object_slip", rate_m_s=0.002)
-    wait_for(lambda: any(s == "squeezing" and t > mark for t, s in stack.states), 5,
-             "a re-squeeze after the slip")
-    stack.wait_state({"holding", "lost"}, 10)
-    stack.control("object_slip", rate_m_s=0.0)
+    for _attempt in range(3):
+        stack.open_hand()
+        stack.place("sphere_80")
+        assert stack.call(stack.grasp).success
+        stack.wait_state({"holding"}, 15)
+        mark = time.monotonic()
+        stack.control("object_slip", rate_m_s=0.002)
+        try:
+            wait_for(lambda mark=mark: any(s == "squeezing" and t > mark
+                                           for t, s in stack.states),
+                     5, "a re-squeeze after the slip")
+            end = stack.wait_state({"holding", "lost", "fault"}, 10)
+        finally:
+            stack.control("object_slip", rate_m_s=0.0)
+        if end != "fault":
+            return
+        # a starved host can fault the re-squeeze on a late servo reading (seen: "finger_1
+        # servo silent for 120 ms (limit 100 ms)"): not what this test asks about, try again
+    pytest.fail(f"every re-squeeze ended in fault: {[s for _, s in stack.states[-15:]]}")
 
 
 def test_stalled_sensor_stream_faults_and_stops_the_fingers(stack: Stack) -> None:
@@ -223,7 +235,11 @@ def test_stalled_sensor_stream_faults_and_stops_the_fingers(stack: Stack) -> Non
     try:
         stack.wait_state({"fault"}, 2)
         time.sleep(0.3)
-        goals = stack.control("servo_goal_log", since=stall_at + 0.15)
+        # The stream ends with the last sample that reached us: a starved host can still
+        # deliver samples read before the stall for a while after it (seen: 0.5 s), so the
+        # 150 ms run from there, not from the command.
+        last_sample = max([t for series in stack.forces for t, _ in series], default=stall_at)
+        goals = stack.control("servo_goal_log", since=max(stall_at, last_sample) + 0.15)
         finger_goals = {(sid, ticks) for _, sid, ticks in goals if int(sid) in FINGER_IDS}
         # after 150 ms at most the one hold goal per finger: no further closing
         per_finger: dict[int, set[int]] = {}
